@@ -1,0 +1,90 @@
+"""settle-box benchmark of design/benchmarks.md: N = n^3 spheres settling in a closed box.
+
+    python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W]
+
+Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
+"""
+
+import argparse
+import logging
+import math
+import time
+
+import numpy as np
+import warp as wp
+
+from dem.builder import ModelBuilder
+from dem.diagnostics import contact_counts, kinetic_energy
+from dem.materials import Interaction, Material
+from dem.simulation import Simulation
+from dem.solver import SolverOptions
+
+D = 0.010
+SPACING = 1.2 * D
+
+
+def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None):
+    n = round(n_total ** (1.0 / 3.0))
+    if n**3 != n_total:
+        raise SystemExit(f"--n {n_total} is not a cube; use n^3 (1000, 8000, 27000, 64000, 1000000, 8000000)")
+    L = n * SPACING
+    b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    mat = b.add_material(Material("sphere", 3985.0, 1e8, 0.25))
+    wall = b.add_material(Material("wall", 3985.0, 1e8, 0.25))
+    idx = np.arange(n)
+    g = np.stack(np.meshgrid(idx, idx, idx, indexing="ij"), -1).reshape(-1, 3)[:, ::-1]  # x fastest
+    pos = (g + 0.5) * SPACING
+    rng = np.random.default_rng(seed)
+    for w in range(worlds):
+        world = b.add_world(domain_lo=(-L, -L, -L), domain_hi=(2 * L, 2 * L, 2 * L))
+        mu_s, mu_r = (0.5, 0.3) if frictions is None else frictions[w]
+        b.set_interaction(mat, mat, Interaction(mu_s, mu_r, 0.42), world=world)
+        b.set_interaction(mat, wall, Interaction(mu_s, mu_r, 0.42), world=world)
+        vel = rng.uniform(-0.1, 0.1, size=(n_total, 3))
+        b.add_spheres(world, pos, 0.5 * D, mat, velocities=vel)
+        for axis in range(3):
+            for side in (0, 1):
+                p = np.zeros(3)
+                p[axis] = side * L
+                nrm = np.zeros(3)
+                nrm[axis] = 1.0 if side == 0 else -1.0
+                b.add_plane(world, p, nrm, wall)
+    return b.finalize(device)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--n", type=int, default=27000)
+    ap.add_argument("--steps", type=int, default=5000)
+    ap.add_argument("--worlds", type=int, default=1)
+    ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    wp.config.quiet = True
+    wp.init()
+    frictions = None
+    if args.vary_friction:
+        rng = np.random.default_rng(7)
+        frictions = list(zip(rng.uniform(0.2, 0.9, args.worlds), rng.uniform(0.0, 0.5, args.worlds)))
+    model, state = build(args.n, args.worlds, args.device, frictions=frictions)
+    sim = Simulation(model, state, SolverOptions(dt=2e-5))
+    sim.advance(args.warmup)
+    wp.synchronize_device(model.device)
+    t0 = time.perf_counter()
+    sim.advance(args.steps - args.warmup)
+    wp.synchronize_device(model.device)
+    wall = time.perf_counter() - t0
+    psps = args.n * args.worlds * (args.steps - args.warmup) / wall
+    pairs, _ = contact_counts(sim)
+    ke = kinetic_energy(model, sim.state) / args.worlds
+    print(
+        f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'} device={args.device} N={args.n} "
+        f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
+        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f}"
+    )
+
+
+if __name__ == "__main__":
+    main()

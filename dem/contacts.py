@@ -1,0 +1,313 @@
+"""Contact stage: forces and torques of particle-particle and particle-wall contacts.
+
+Kernels gather the data of each contact and call the force law of
+:mod:`dem.contact_laws`; forces and torques are accumulated on bodies (torque
+about the body's centre of mass), so that clump members act on their clump.
+"""
+
+import warp as wp
+
+from .contact_laws import ContactOptions, hertz_mindlin
+from .layout import Bodies, Kinematics, Loads, PairParams, Spheres, WallHistory, Walls
+from .precision import real, vec3
+from .state import MAX_WALL_CONTACTS
+from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
+                            closest_on_rect, closest_on_triangle, closest_on_tube)
+
+MAXWC = wp.constant(MAX_WALL_CONTACTS)
+
+
+@wp.kernel
+def pair_forces(
+    kin: Kinematics,
+    sp: Spheres,
+    bo: Bodies,
+    pp: PairParams,
+    offsets: wp.array(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
+    nbr: wp.array(dtype=wp.int32),
+    xi_in: wp.array(dtype=vec3),
+    mr_in: wp.array(dtype=vec3),
+    xi_out: wp.array(dtype=vec3),
+    mr_out: wp.array(dtype=vec3),
+    dt: real,
+    opt: ContactOptions,
+    loads: Loads,
+):
+    i = wp.tid()
+    cnt = counts[i]
+    if cnt == 0:
+        return
+    o0 = offsets[i]
+    bi = sp.body[i]
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    if kin.body_active[bi] == 0:
+        for k in range(o0, o0 + cnt):
+            xi_out[k] = zero
+            mr_out[k] = zero
+        return
+    x_i = kin.sphere_x[i]
+    r_i = sp.radius[i]
+    X_i = kin.body_x[bi]
+    v_bi = kin.body_v[bi]
+    w_bi = kin.body_w[bi]
+    m_i = bo.mass[bi]
+    ir_i = sp.i_roll[i]
+    mat_i = sp.material[i]
+    M = pp.n_materials
+    row = (sp.world[i] * M + mat_i) * M
+    f_sum = zero
+    t_sum = zero
+    for k in range(o0, o0 + cnt):
+        j = nbr[k]
+        bj = sp.body[j]
+        x_j = kin.sphere_x[j]
+        r_j = sp.radius[j]
+        d = x_i - x_j
+        dist = wp.length(d)
+        delta = r_i + r_j - dist
+        if delta <= real(0.0) or kin.body_active[bj] == 0 or dist <= real(0.0):
+            xi_out[k] = zero
+            mr_out[k] = zero
+            continue
+        n = d / dist
+        c_i = r_i - real(0.5) * delta
+        c_j = r_j - real(0.5) * delta
+        arm_i = (x_i - c_i * n) - X_i
+        X_j = kin.body_x[bj]
+        arm_j = (x_j + c_j * n) - X_j
+        w_bj = kin.body_w[bj]
+        v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
+        mat_j = sp.material[j]
+        m_j = bo.mass[bj]
+        ir_j = sp.i_roll[j]
+        f, mroll, xi_new, mr_new = hertz_mindlin(
+            n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
+            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
+            r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
+            pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
+        )
+        xi_out[k] = xi_new
+        mr_out[k] = mr_new
+        f_sum += f
+        t_sum += wp.cross(arm_i, f) + mroll
+        wp.atomic_add(loads.f, bj, -f)
+        wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
+    wp.atomic_add(loads.f, bi, f_sum)
+    wp.atomic_add(loads.t, bi, t_sum)
+
+
+@wp.kernel
+def wall_poses(wa: Walls, t: real):
+    """Displacement, rotation, velocity and angular velocity of every wall at time t."""
+    k = wp.tid()
+    d = vec3(real(0.0), real(0.0), real(0.0))
+    v = vec3(real(0.0), real(0.0), real(0.0))
+    s0 = wa.tr_start[k]
+    n = wa.tr_count[k]
+    for s in range(s0, s0 + n):
+        t0 = wa.tr_t[s]
+        t1 = t + real(1.0)
+        if s + 1 < s0 + n:
+            t1 = wa.tr_t[s + 1]
+        span = wp.min(t, t1) - t0
+        if span > real(0.0):
+            d += wa.tr_v[s] * span
+        if t0 <= t and t < t1:
+            v = wa.tr_v[s]
+    angle = real(0.0)
+    om = real(0.0)
+    s0 = wa.rot_start[k]
+    n = wa.rot_count[k]
+    for s in range(s0, s0 + n):
+        t0 = wa.rot_t[s]
+        t1 = t + real(1.0)
+        if s + 1 < s0 + n:
+            t1 = wa.rot_t[s + 1]
+        span = wp.min(t, t1) - t0
+        if span > real(0.0):
+            angle += wa.rot_w[s] * span
+        if t0 <= t and t < t1:
+            om = wa.rot_w[s]
+    ax = wa.axis[k]
+    wa.disp[k] = d
+    wa.rot[k] = wp.quat_from_axis_angle(ax, angle)
+    wa.vel[k] = v
+    wa.omega[k] = ax * om
+
+
+@wp.func
+def _wall_contact(
+    s: int, k: int, sub: int, n_l: vec3, delta: real, nslot: int,
+    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
+    hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
+):
+    """Apply one wall contact of sphere s (normal n_l in the wall's t = 0 frame, overlap
+    delta); returns the next free history slot."""
+    q = wa.rot[k]
+    n = wp.quat_rotate(q, n_l)
+    moved_pivot = wa.pivot[k] + wa.disp[k]
+    x = kin.sphere_x[s]
+    r = sp.radius[s]
+    b = sp.body[s]
+    c = r - real(0.5) * delta
+    p = x - c * n
+    X = kin.body_x[b]
+    arm = p - X
+    w_b = kin.body_w[b]
+    om = wa.omega[k]
+    v_wall = wa.vel[k] + wp.cross(om, p - moved_pivot)
+    v_rel = kin.body_v[b] + wp.cross(w_b, arm) - v_wall
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    xi_old = zero
+    mr_old = zero
+    base = s * MAXWC
+    for m in range(MAXWC):
+        if hist_in.wall[base + m] == k and hist_in.sub[base + m] == sub:
+            xi_old = hist_in.xi[base + m]
+            mr_old = hist_in.mr[base + m]
+    M = pp.n_materials
+    mat_i = sp.material[s]
+    mat_w = wa.material[k]
+    idx = (sp.world[s] * M + mat_i) * M + mat_w
+    f, mroll, xi_new, mr_new = hertz_mindlin(
+        n, delta, v_rel, w_b - om, xi_old, mr_old, pp.e_star[mat_i * M + mat_w], pp.g_star[mat_i * M + mat_w],
+        r, bo.mass[b], sp.i_roll[s], pp.beta[idx], pp.mu_s[idx], pp.mu_r[idx], dt, opt,
+    )
+    wp.atomic_add(loads.f, b, f)
+    wp.atomic_add(loads.t, b, wp.cross(arm, f) + mroll)
+    wp.atomic_add(wa.force, k, -f)
+    if nslot < MAXWC:
+        hist_out.wall[base + nslot] = k
+        hist_out.sub[base + nslot] = sub
+        hist_out.xi[base + nslot] = xi_new
+        hist_out.mr[base + nslot] = mr_new
+    return nslot + 1
+
+
+@wp.func
+def _mesh_triangle(wa: Walls, k: int, f: int):
+    t0 = wa.triangle_start[k] + 3 * f
+    v0 = wa.vertex_start[k]
+    return wa.vertices[v0 + wa.triangles[t0]], wa.vertices[v0 + wa.triangles[t0 + 1]], wa.vertices[v0 + wa.triangles[t0 + 2]]
+
+
+@wp.kernel
+def wall_forces(
+    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
+    hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
+):
+    s = wp.tid()
+    base = s * MAXWC
+    for m in range(MAXWC):
+        hist_out.wall[base + m] = -1
+    b = sp.body[s]
+    if kin.body_active[b] == 0:
+        return
+    world = sp.world[s]
+    x = kin.sphere_x[s]
+    r = sp.radius[s]
+    nslot = int(0)
+    k0 = wa.world_start[world]
+    for k in range(k0, k0 + wa.world_count[world]):
+        pivot = wa.pivot[k]
+        xl = pivot + wp.quat_rotate_inv(wa.rot[k], x - pivot - wa.disp[k])
+        kind = wa.kind[k]
+        c = wa.center[k]
+        ez = wa.ez[k]
+        if kind == PLANE:
+            g = wp.dot(xl - c, ez)
+            if g < r and g > -r:
+                nslot = _wall_contact(s, k, 0, ez, r - g, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
+                                      dt, opt, loads)
+        elif kind == RECT or kind == BOX:
+            nsub = 1
+            if kind == BOX:
+                nsub = 6
+            for sub in range(nsub):
+                if (wa.flags[k] >> sub) & 1 == 1:
+                    continue
+                fc = c
+                fn = ez
+                fu = wa.ex[k]
+                fv = wa.ey[k]
+                hu = wa.size[k][0]
+                hv = wa.size[k][1]
+                if kind == BOX:
+                    fc, fn, fu, fv, hu, hv = box_face(sub, c, wa.ex[k], wa.ey[k], ez, wa.size[k])
+                cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
+                dv = xl - cp
+                dist = wp.length(dv)
+                if dist < r:
+                    nl = fn
+                    if dist > real(0.0):
+                        nl = dv / dist
+                    elif kind == BOX:
+                        nl = wp.normalize(c - fc)  # centre on the face: push into the box
+                    nslot = _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
+                                          dt, opt, loads)
+        elif kind == CYLINDER:
+            radius = wa.size[k][0]
+            hz = wa.size[k][1]
+            for sub in range(3):
+                if sub > 0 and (wa.flags[k] >> (sub - 1)) & 1 == 0:
+                    continue
+                cp = c
+                fallback = ez
+                if sub == 0:
+                    cp, er = closest_on_tube(xl, c, ez, radius, hz)
+                    fallback = -er
+                elif sub == 1:
+                    cp = closest_on_disk(xl, c - hz * ez, ez, radius)
+                else:
+                    cp = closest_on_disk(xl, c + hz * ez, ez, radius)
+                    fallback = -ez
+                dv = xl - cp
+                dist = wp.length(dv)
+                if dist < r:
+                    nl = fallback
+                    if dist > real(0.0):
+                        nl = dv / dist
+                    nslot = _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
+                                          dt, opt, loads)
+        elif kind == MESH:
+            lo = wp.vec3(wp.float32(xl[0] - r), wp.float32(xl[1] - r), wp.float32(xl[2] - r))
+            hi = wp.vec3(wp.float32(xl[0] + r), wp.float32(xl[1] + r), wp.float32(xl[2] + r))
+            # first pass: is any contact in a face interior?
+            any_face = int(0)
+            face = int(0)
+            query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+            while wp.mesh_query_aabb_next(query, face):
+                a, bb, cc = _mesh_triangle(wa, k, face)
+                cp, region = closest_on_triangle(xl, a, bb, cc)
+                if region == FACE and wp.length(xl - cp) < r:
+                    any_face = 1
+            query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+            while wp.mesh_query_aabb_next(query, face):
+                a, bb, cc = _mesh_triangle(wa, k, face)
+                cp, region = closest_on_triangle(xl, a, bb, cc)
+                dv = xl - cp
+                dist = wp.length(dv)
+                if dist >= r:
+                    continue
+                keep = int(1)
+                if region == EDGE_OR_VERTEX:
+                    if any_face == 1:
+                        keep = 0
+                    else:
+                        # keep an edge/vertex point once: from the lowest triangle index that shares it
+                        tol = real(1e-9) * r
+                        other = int(0)
+                        q2 = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+                        while wp.mesh_query_aabb_next(q2, other):
+                            if other < face:
+                                a2, b2, c2 = _mesh_triangle(wa, k, other)
+                                cp2, region2 = closest_on_triangle(xl, a2, b2, c2)
+                                if wp.length(cp2 - cp) <= tol:
+                                    keep = 0
+                if keep == 1:
+                    nl = wp.normalize(wp.cross(bb - a, cc - a))
+                    if dist > real(0.0):
+                        nl = dv / dist
+                    nslot = _wall_contact(s, k, face, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
+                                          dt, opt, loads)

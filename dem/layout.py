@@ -1,0 +1,118 @@
+"""Device array bundles (Warp structs) that kernels take as arguments.
+
+Static data (the Model) and per-step data (the State) are kept apart: a kernel
+reads a :class:`Bodies` and :class:`Spheres` (static), a :class:`Kinematics`
+(positions and velocities of one state), and writes forces or a new state.
+Indices: bodies ``b``, spheres ``s``, walls ``k``, worlds ``w``, materials ``m``.
+"""
+
+import warp as wp
+
+from .precision import quat, real, vec3
+
+
+@wp.struct
+class Bodies:
+    """Rigid bodies (a free sphere is a body with one sphere)."""
+
+    mass: wp.array(dtype=real)
+    inv_mass: wp.array(dtype=real)
+    inertia: wp.array(dtype=vec3)  # principal moments, kg m^2
+    inv_inertia: wp.array(dtype=vec3)
+    world: wp.array(dtype=wp.int32)
+    sphere_start: wp.array(dtype=wp.int32)
+    sphere_count: wp.array(dtype=wp.int32)
+
+
+@wp.struct
+class Spheres:
+    """Spheres: free spheres and clump members."""
+
+    body: wp.array(dtype=wp.int32)
+    offset: wp.array(dtype=vec3)  # centre in the body's principal frame, m
+    radius: wp.array(dtype=real)
+    material: wp.array(dtype=wp.int32)
+    world: wp.array(dtype=wp.int32)
+    i_roll: wp.array(dtype=real)  # I + m r^2 of the owning body about the contact, kg m^2
+
+
+@wp.struct
+class PairParams:
+    """Interaction table: index ((w * M) + a) * M + b for worlds w, materials a, b."""
+
+    n_materials: wp.int32
+    mu_s: wp.array(dtype=real)
+    mu_r: wp.array(dtype=real)
+    beta: wp.array(dtype=real)
+    e_star: wp.array(dtype=real)  # index a * M + b
+    g_star: wp.array(dtype=real)
+
+
+@wp.struct
+class Kinematics:
+    """Positions and velocities of one state."""
+
+    body_x: wp.array(dtype=vec3)  # centre of mass
+    body_q: wp.array(dtype=quat)  # body principal frame -> world
+    body_v: wp.array(dtype=vec3)
+    body_w: wp.array(dtype=vec3)  # angular velocity, world frame
+    body_L: wp.array(dtype=vec3)  # angular momentum about the centre of mass, world frame
+    body_active: wp.array(dtype=wp.int32)
+    sphere_x: wp.array(dtype=vec3)
+
+
+@wp.struct
+class Loads:
+    """Force and torque accumulators on bodies (torque about the centre of mass)."""
+
+    f: wp.array(dtype=vec3)
+    t: wp.array(dtype=vec3)
+
+
+@wp.struct
+class Walls:
+    """Wall primitives in their frame at t = 0, their motion schedules and current pose."""
+
+    kind: wp.array(dtype=wp.int32)
+    material: wp.array(dtype=wp.int32)
+    flags: wp.array(dtype=wp.int32)
+    center: wp.array(dtype=vec3)
+    ex: wp.array(dtype=vec3)
+    ey: wp.array(dtype=vec3)
+    ez: wp.array(dtype=vec3)
+    size: wp.array(dtype=vec3)
+    mesh: wp.array(dtype=wp.uint64)
+    vertex_start: wp.array(dtype=wp.int32)
+    vertices: wp.array(dtype=vec3)
+    triangles: wp.array(dtype=wp.int32)  # 3 per triangle, indices local to the wall's mesh
+    triangle_start: wp.array(dtype=wp.int32)
+    pivot: wp.array(dtype=vec3)
+    axis: wp.array(dtype=vec3)
+    tr_start: wp.array(dtype=wp.int32)
+    tr_count: wp.array(dtype=wp.int32)
+    tr_t: wp.array(dtype=real)
+    tr_v: wp.array(dtype=vec3)
+    rot_start: wp.array(dtype=wp.int32)
+    rot_count: wp.array(dtype=wp.int32)
+    rot_t: wp.array(dtype=real)
+    rot_w: wp.array(dtype=real)
+    # pose at the current time
+    disp: wp.array(dtype=vec3)
+    rot: wp.array(dtype=quat)
+    vel: wp.array(dtype=vec3)
+    omega: wp.array(dtype=vec3)
+    # per-world ranges (walls are sorted by world)
+    world_start: wp.array(dtype=wp.int32)
+    world_count: wp.array(dtype=wp.int32)
+    # total contact force exerted by particles on each wall (diagnostic)
+    force: wp.array(dtype=vec3)
+
+
+@wp.struct
+class WallHistory:
+    """Per-sphere slots of wall contacts: (wall, sub-element) key and stored springs."""
+
+    wall: wp.array(dtype=wp.int32)  # -1 for an empty slot
+    sub: wp.array(dtype=wp.int32)
+    xi: wp.array(dtype=vec3)
+    mr: wp.array(dtype=vec3)

@@ -1,0 +1,189 @@
+"""Solver: advances a State by one time step into another (double buffering).
+
+One step (symplectic Euler): wall poses at t -> pair contacts -> wall contacts ->
+integration into the output state -> neighbour-list validity check. Velocity
+Verlet is available as an option (half kick, drift, contacts at the new
+positions, half kick).
+"""
+
+import logging
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+from . import contacts, integrate
+from .contact_laws import ContactOptions
+from .collision import PairList
+from .precision import real, vec3
+from .validation import check_choice, check_nonnegative, check_positive
+
+log = logging.getLogger(__name__)
+
+INTEGRATORS = ("euler", "verlet")
+
+
+class NonFiniteStateError(RuntimeError):
+    """The state of a body became NaN or infinite."""
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Numerical and contact-model options.
+
+    Parameters
+    ----------
+    dt : float, optional
+        Time step (s); default 0.2 of the Rayleigh time of the smallest sphere.
+    force_dt : bool
+        Accept a dt above 0.4 T_R (otherwise an error).
+    integrator : {"euler", "verlet"}
+        Symplectic Euler (default) or velocity Verlet.
+    clip_attractive : bool
+        Clip the total normal force at zero (default False: attraction allowed at
+        the end of a contact, so that the rebound speed ratio equals e).
+    eta_r, f_r, kr_factor : float
+        Rolling friction type C: viscous damping ratio (0.3), damping factor at the
+        cap (0), stiffness prefactor (2.25).
+    skin : float, optional
+        Neighbour-list skin (m); default 0.4 of the smallest sphere radius.
+    cell_size : float, optional
+        Grid cell edge (m); default median diameter + skin.
+    """
+
+    dt: float | None = None
+    force_dt: bool = False
+    integrator: str = "euler"
+    clip_attractive: bool = False
+    eta_r: float = 0.3
+    f_r: float = 0.0
+    kr_factor: float = 2.25
+    skin: float | None = None
+    cell_size: float | None = None
+
+    def __post_init__(self):
+        if self.dt is not None:
+            check_positive("dt", self.dt)
+        check_choice("integrator", self.integrator, INTEGRATORS)
+        check_nonnegative("eta_r", self.eta_r)
+        check_nonnegative("f_r", self.f_r)
+        check_positive("kr_factor", self.kr_factor)
+        if self.skin is not None:
+            check_positive("skin", self.skin)
+        if self.cell_size is not None:
+            check_positive("cell_size", self.cell_size)
+
+
+class Solver:
+    """Steps ``state_in`` to ``state_out`` for a :class:`~dem.model.Model`."""
+
+    def __init__(self, model, options: SolverOptions | None = None):
+        self.model = model
+        self.options = opt = options or SolverOptions()
+        if model.n_spheres:
+            t_r = model.rayleigh_time()
+            self.dt = opt.dt if opt.dt is not None else 0.2 * t_r
+            if self.dt > 0.4 * t_r and not opt.force_dt:
+                raise ValueError(
+                    f"dt = {self.dt:g} s exceeds 0.4 T_R = {0.4 * t_r:g} s (Rayleigh time of the smallest sphere); "
+                    "choose dt <= 0.4 T_R or set force_dt=True"
+                )
+        else:
+            if opt.dt is None:
+                raise ValueError("dt must be given for a model without particles")
+            self.dt = opt.dt
+        skin = opt.skin if opt.skin is not None else 0.4 * (model.min_radius or 1.0)
+        self.pairs = PairList(model, skin, opt.cell_size)
+        co = ContactOptions()
+        co.clip_attractive = 1 if opt.clip_attractive else 0
+        co.eta_r = opt.eta_r
+        co.f_r = opt.f_r
+        co.kr_factor = opt.kr_factor
+        self.contact_options = co
+        self.gravity = vec3(*model.gravity)
+        dev = model.device
+        self._flags = wp.zeros(4, dtype=wp.int32, device=dev)
+        self._flags_init = wp.array([0, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
+        self._rebuild = True
+        self._forces_valid = False
+
+    # ---------------------------------------------------------------- stages
+    def update_walls(self, t: float):
+        m = self.model
+        if m.n_walls and m.has_moving_walls:
+            wp.launch(contacts.wall_poses, m.n_walls, inputs=[m.walls, t], device=m.device)
+
+    def compute_loads(self, kin_state, hist_in, hist_out, loads_state):
+        """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
+        m = self.model
+        loads_state.loads.f.zero_()
+        loads_state.loads.t.zero_()
+        if m.n_walls:
+            m.walls.force.zero_()
+        hist_out.ensure_pair_capacity(self.pairs.total)
+        if m.n_spheres == 0:
+            return
+        p = self.pairs
+        wp.launch(contacts.pair_forces, m.n_spheres,
+                  inputs=[kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
+                          hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
+                          loads_state.loads], device=m.device)
+        if m.n_walls:
+            wp.launch(contacts.wall_forces, m.n_spheres,
+                      inputs=[kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist,
+                              hist_out.wall_hist, self.dt, self.contact_options, loads_state.loads], device=m.device)
+
+    def step(self, state_in, state_out):
+        """Advance ``state_in`` by ``self.dt`` into ``state_out``."""
+        m = self.model
+        dev = m.device
+        dt = self.dt
+        if self._rebuild or not self.pairs.valid:
+            self.pairs.rebuild(state_in)
+            self._rebuild = False
+            self._forces_valid = False
+        self._flags.assign(self._flags_init)
+        state_out.removed.assign(state_in.removed)
+        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags]
+        if self.options.integrator == "euler":
+            self.update_walls(state_in.time)
+            self.compute_loads(state_in, state_in, state_out, state_in)
+            if m.n_bodies:
+                wp.launch(integrate.euler_step, m.n_bodies,
+                          inputs=[m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, state_out.kin] + integ,
+                          device=dev)
+        else:
+            if not self._forces_valid:
+                # loads of the initial configuration; the history written here is discarded
+                self.update_walls(state_in.time)
+                self.compute_loads(state_in, state_in, state_out, state_in)
+            if m.n_bodies:
+                wp.launch(integrate.verlet_drift, m.n_bodies,
+                          inputs=[m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, state_out.kin] + integ,
+                          device=dev)
+            self.update_walls(state_in.time + dt)
+            self.compute_loads(state_out, state_in, state_out, state_out)
+            if m.n_bodies:
+                wp.launch(integrate.verlet_kick, m.n_bodies,
+                          inputs=[m.bodies, state_out.loads, self.gravity, dt, state_out.kin], device=dev)
+            self._forces_valid = True
+        self.pairs.needs_rebuild(state_out, self._flags)
+        state_out.time = state_in.time + dt
+        state_out.step = state_in.step + 1
+        flags = self._flags.numpy()
+        if flags[integrate.FLAG_BAD_BODY] != integrate.NO_BAD_BODY:
+            b = int(flags[integrate.FLAG_BAD_BODY])
+            world = int(m.host["body_world"][b])
+            raise NonFiniteStateError(
+                f"non-finite position or velocity at step {state_out.step} (t = {state_out.time:.6g} s): "
+                f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping input?)"
+            )
+        if flags[integrate.FLAG_REMOVED]:
+            log.info("step %d: bodies left the domain; removed so far per world: %s", state_out.step,
+                     state_out.removed.numpy().tolist())
+        self._rebuild = bool(flags[integrate.FLAG_REBUILD])
+
+    def invalidate(self):
+        """Force a neighbour-list rebuild and fresh loads at the next step (after editing a state)."""
+        self._rebuild = True
+        self._forces_valid = False

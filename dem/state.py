@@ -1,0 +1,121 @@
+"""State: the time-dependent arrays of a simulation (double-buffered by the solver).
+
+A State holds body positions, orientations, velocities and angular momenta, the
+world positions of all spheres, the force accumulators, and the contact history
+(tangential springs and rolling torques) of particle-particle and particle-wall
+contacts. Pair-contact history is indexed by the neighbour list
+(:class:`dem.collision.PairList`) that produced it.
+"""
+
+import numpy as np
+import warp as wp
+
+from .layout import Kinematics, Loads, WallHistory
+from .precision import quat, real, vec3
+
+MAX_WALL_CONTACTS = 8  # wall-contact slots per sphere
+
+
+class State:
+    """Arrays of one time level on the model's device."""
+
+    def __init__(self, model):
+        dev = model.device
+        nb, ns = model.n_bodies, model.n_spheres
+        self.n_bodies, self.n_spheres = nb, ns
+        self.device = dev
+        self.time = 0.0
+        self.step = 0
+        k = Kinematics()
+        k.body_x = wp.zeros(nb, dtype=vec3, device=dev)
+        k.body_q = wp.zeros(nb, dtype=quat, device=dev)
+        k.body_v = wp.zeros(nb, dtype=vec3, device=dev)
+        k.body_w = wp.zeros(nb, dtype=vec3, device=dev)
+        k.body_L = wp.zeros(nb, dtype=vec3, device=dev)
+        k.body_active = wp.zeros(nb, dtype=wp.int32, device=dev)
+        k.sphere_x = wp.zeros(ns, dtype=vec3, device=dev)
+        self.kin = k
+        ld = Loads()
+        ld.f = wp.zeros(nb, dtype=vec3, device=dev)
+        ld.t = wp.zeros(nb, dtype=vec3, device=dev)
+        self.loads = ld
+        wh = WallHistory()
+        wh.wall = wp.full(ns * MAX_WALL_CONTACTS, -1, dtype=wp.int32, device=dev)
+        wh.sub = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=wp.int32, device=dev)
+        wh.xi = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=vec3, device=dev)
+        wh.mr = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=vec3, device=dev)
+        self.wall_hist = wh
+        self.pair_xi = wp.zeros(0, dtype=vec3, device=dev)
+        self.pair_mr = wp.zeros(0, dtype=vec3, device=dev)
+        self.removed = wp.zeros(model.n_worlds, dtype=wp.int32, device=dev)
+
+    @classmethod
+    def from_host(cls, model, h: dict) -> "State":
+        """Initial state from the builder's arrays (omega given, L = R I R^T omega)."""
+        from .builder import quat_to_matrix
+
+        st = cls(model)
+        dev = model.device
+        q = h["body_q"]
+        R = quat_to_matrix(q) if len(q) else np.zeros((0, 3, 3))
+        I = h["body_inertia"]
+        w = h["body_omega"]
+        w_body = np.einsum("nji,nj->ni", R, w) if len(q) else w  # R^T w
+        L = np.einsum("nij,nj->ni", R, I * w_body) if len(q) else w
+        st.kin.body_x.assign(wp.array(h["body_x"], dtype=vec3, device=dev))
+        st.kin.body_q.assign(wp.array(q, dtype=quat, device=dev))
+        st.kin.body_v.assign(wp.array(h["body_v"], dtype=vec3, device=dev))
+        st.kin.body_w.assign(wp.array(w, dtype=vec3, device=dev))
+        st.kin.body_L.assign(wp.array(L, dtype=vec3, device=dev))
+        st.kin.body_active.fill_(1)
+        if model.n_spheres:
+            sb = h["sphere_body"]
+            xs = h["body_x"][sb] + np.einsum("nij,nj->ni", R[sb], h["sphere_offset"])
+            st.kin.sphere_x.assign(wp.array(xs, dtype=vec3, device=dev))
+        return st
+
+    def ensure_pair_capacity(self, n: int):
+        """Grow the pair-history arrays to hold at least ``n`` entries (contents not kept)."""
+        if self.pair_xi.shape[0] < n:
+            cap = max(n, int(1.25 * self.pair_xi.shape[0]) + 16)
+            self.pair_xi = wp.zeros(cap, dtype=vec3, device=self.device)
+            self.pair_mr = wp.zeros(cap, dtype=vec3, device=self.device)
+
+    # ---------------------------------------------------------------- host views
+    def positions(self) -> np.ndarray:
+        """Body centres of mass (n_bodies, 3), m."""
+        return self.kin.body_x.numpy().astype(float)
+
+    def velocities(self) -> np.ndarray:
+        return self.kin.body_v.numpy().astype(float)
+
+    def angular_velocities(self) -> np.ndarray:
+        return self.kin.body_w.numpy().astype(float)
+
+    def orientations(self) -> np.ndarray:
+        """Unit quaternions (x, y, z, w), principal frame to world."""
+        return self.kin.body_q.numpy().astype(float)
+
+    def sphere_positions(self) -> np.ndarray:
+        return self.kin.sphere_x.numpy().astype(float)
+
+    def active(self) -> np.ndarray:
+        return self.kin.body_active.numpy().astype(bool)
+
+    def removed_counts(self) -> np.ndarray:
+        """Bodies removed so far per world (left their world's domain)."""
+        return self.removed.numpy().astype(int)
+
+    def copy_from(self, other: "State"):
+        """Make this state an exact copy of ``other`` (same model)."""
+        for name in ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active", "sphere_x"):
+            getattr(self.kin, name).assign(getattr(other.kin, name))
+        for name in ("f", "t"):
+            getattr(self.loads, name).assign(getattr(other.loads, name))
+        for name in ("wall", "sub", "xi", "mr"):
+            getattr(self.wall_hist, name).assign(getattr(other.wall_hist, name))
+        self.pair_xi = wp.clone(other.pair_xi)
+        self.pair_mr = wp.clone(other.pair_mr)
+        self.removed.assign(other.removed)
+        self.time = other.time
+        self.step = other.step
