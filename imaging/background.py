@@ -1,0 +1,185 @@
+"""Background replacement: every pixel that is not material becomes pure green (0, 255, 0).
+
+Methods (``method=``):
+
+``"exact"``
+    For rendered screenshots: background is exactly pure green already; nothing is guessed.
+``"key"``
+    Colour keying for photos taken against a coloured screen: a pixel is background
+    when its chromaticity ``rgb / (r + g + b)`` is within ``tolerance`` of the key
+    colour's. Chromaticity ignores brightness, so uneven lighting of the screen is
+    tolerated; the dark sinter and white pellets are achromatic and far from any
+    saturated key.
+``"plate"``
+    Background plate for photos with an arbitrary (cluttered) background: a photo of
+    the empty rig from the same camera position. A pixel is background when its colour
+    differs from the plate's by less than ``tolerance`` (Euclidean distance of RGB in
+    [0, 1], after a light blur that suppresses sensor noise) and is not enclosed by
+    material (a particle that matches the scene behind it is still material). This is the recommended
+    method for lab photos: it makes no assumption about the colours of the scene.
+``"grabcut"``
+    OpenCV's GrabCut for a cluttered background when no plate exists, seeded by the
+    region of interest: its top 5% of rows are background and the middle half of its
+    bottom 5% of rows are material (draw the ROI so that this holds: a slope or heap
+    standing on the ROI's bottom edge, clear sky above); every other pixel starts as
+    probably background and colour models plus a smoothness prior grow the material.
+    It needs the material's colours to differ from the background's and is markedly
+    less reliable than a plate (see docs/imaging.md); use it only when no plate exists.
+``"auto"``
+    ``"plate"`` if a plate is given; else ``"key"`` when at least 2% of the pixels are
+    strongly green (screenshots and green screens), keyed on the median colour of those
+    pixels; else ``"grabcut"``.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+from scipy import ndimage
+
+from imaging.io import as_float, to_uint8
+
+log = logging.getLogger(__name__)
+
+#: The replacement colour, 8-bit RGB.
+GREEN = (0, 255, 0)
+METHODS = ("auto", "exact", "key", "plate", "grabcut")
+#: Default tolerances per method (chromaticity distance for "key", RGB distance for "plate").
+DEFAULT_TOLERANCE = {"key": 0.25, "plate": 0.12}
+_GRABCUT_MAX_SIDE = 900
+
+
+def _green_dominance(rgb):
+    return rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
+
+
+def choose_method(image, *, plate=None):
+    """The method ``"auto"`` resolves to for this image (see the module docstring)."""
+    if plate is not None:
+        return "plate"
+    rgb = as_float(image)
+    if np.mean(_green_dominance(rgb) > 0.4) >= 0.02:
+        return "key"
+    log.warning("no plate and no green background: falling back to GrabCut, which is unreliable on cluttered scenes")
+    return "grabcut"
+
+
+def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None, grabcut_iterations=5):
+    """Classify each pixel as background (True) or material (False).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image (uint8, uint16 or float in [0, 1]).
+    method : {"auto", "exact", "key", "plate", "grabcut"}
+        See the module docstring.
+    key_colour : (int, int, int)
+        8-bit RGB colour of the screen for ``"key"``; pure green by default.
+    tolerance : float, optional
+        Chromaticity distance (``"key"``, default 0.25) or RGB distance in [0, 1]
+        (``"plate"``, default 0.12).
+    plate : ndarray, optional
+        The background plate, same shape as ``image``; required for ``"plate"``.
+    grabcut_iterations : int
+        Iterations of GrabCut.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import background_mask
+    >>> img = np.zeros((4, 4, 3), np.uint8); img[:] = (0, 255, 0); img[2:] = 200
+    >>> background_mask(img, method="exact").sum()
+    8
+    """
+    if method not in METHODS:
+        raise ValueError(f"unknown background method {method!r}; allowed: {', '.join(METHODS)}")
+    rgb = as_float(image)
+    if method == "auto":
+        method = choose_method(image, plate=plate)
+        if method == "key":
+            key_colour = tuple(255 * np.median(rgb[_green_dominance(rgb) > 0.4], axis=0))
+        log.debug("background method auto -> %s (key colour %s)", method, key_colour)
+    if method == "exact":
+        return (rgb[..., 0] == 0) & (rgb[..., 1] == 1) & (rgb[..., 2] == 0)
+    if method == "key":
+        return _key(rgb, key_colour, DEFAULT_TOLERANCE["key"] if tolerance is None else tolerance)
+    if method == "plate":
+        if plate is None:
+            raise ValueError("background method 'plate' needs a plate image (plate=...)")
+        return _plate(rgb, plate, DEFAULT_TOLERANCE["plate"] if tolerance is None else tolerance)
+    return _grabcut(image, grabcut_iterations)
+
+
+def replace_background(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None, grabcut_iterations=5):
+    """Return a copy of ``image`` with every background pixel set to pure green.
+
+    Takes the same arguments as :func:`background_mask`; the result has the input's dtype
+    (green is (0, 65535, 0) in 16-bit images and (0, 1, 0) in float images).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import replace_background
+    >>> img = np.zeros((2, 2, 3), np.uint8); img[:] = (30, 200, 40); img[1] = 250
+    >>> replace_background(img, method="key")[:, 0].tolist()
+    [[0, 255, 0], [250, 250, 250]]
+    """
+    mask = background_mask(
+        image, method=method, key_colour=key_colour, tolerance=tolerance, plate=plate,
+        grabcut_iterations=grabcut_iterations,
+    )
+    image = np.asarray(image)
+    out = image.copy()
+    top = {np.dtype(np.uint8): 255, np.dtype(np.uint16): 65535}.get(image.dtype, 1.0)
+    out[mask] = (0, top, 0)
+    return out
+
+
+def _key(rgb, key_colour, tolerance):
+    key = np.asarray(key_colour, dtype=np.float32)
+    if key.shape != (3,) or key.sum() <= 0:
+        raise ValueError(f"key_colour must be an 8-bit RGB triple, not black; got {key_colour!r}")
+    if not tolerance > 0:
+        raise ValueError(f"tolerance must be positive, got {tolerance!r}")
+    total = rgb.sum(axis=2, keepdims=True)
+    chroma = rgb / np.maximum(total, 1e-6)
+    distance = np.linalg.norm(chroma - key / key.sum(), axis=2)
+    return (distance < tolerance) & (total[..., 0] > 0.15)
+
+
+def _plate(rgb, plate, tolerance):
+    plate = as_float(plate)
+    if plate.shape != rgb.shape:
+        raise ValueError(f"plate shape {plate.shape} differs from image shape {rgb.shape}")
+    if not tolerance > 0:
+        raise ValueError(f"tolerance must be positive, got {tolerance!r}")
+    a = cv2.GaussianBlur(rgb, (0, 0), 1.0)
+    b = cv2.GaussianBlur(plate, (0, 0), 1.0)
+    material = np.linalg.norm(a - b, axis=2) >= tolerance
+    # where a particle happens to match the scene behind it the difference vanishes;
+    # the scene cannot be seen through the bed, so enclosed holes are material
+    return ~ndimage.binary_fill_holes(material)
+
+
+def _grabcut(image, iterations):
+    bgr = cv2.cvtColor(to_uint8(image), cv2.COLOR_RGB2BGR)
+    height, width = bgr.shape[:2]
+    factor = min(1.0, _GRABCUT_MAX_SIDE / max(height, width))
+    small = cv2.resize(bgr, None, fx=factor, fy=factor, interpolation=cv2.INTER_AREA) if factor < 1 else bgr
+    h, w = small.shape[:2]
+    seed = max(2, h // 20)
+    mask = np.full((h, w), cv2.GC_PR_BGD, np.uint8)
+    mask[:seed] = cv2.GC_BGD
+    mask[-seed:, w // 4 : w - w // 4] = cv2.GC_FGD
+    bgd, fgd = np.zeros((1, 65), np.float64), np.zeros((1, 65), np.float64)
+    cv2.grabCut(small, mask, None, bgd, fgd, int(iterations), cv2.GC_INIT_WITH_MASK)
+    material = ndimage.binary_fill_holes((mask == cv2.GC_FGD) | (mask == cv2.GC_PR_FGD)).astype(np.uint8)
+    if factor < 1:
+        material = cv2.resize(material, (width, height), interpolation=cv2.INTER_NEAREST)
+    return material == 0

@@ -1,0 +1,226 @@
+"""Segmentation of a green-background image into material and background, and of a
+mixture into pellets (painted white), sinter (dark) and background.
+
+Colour spaces: material vs background uses the green dominance ``G - max(R, B)``
+(1 for pure green, about 0 for the achromatic materials); pellet vs sinter uses the
+luma ``Y = 0.299 R + 0.587 G + 0.114 B`` of the material pixels. Both thresholds are
+found by Otsu's method unless given.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from skimage import filters, morphology
+
+from imaging.io import as_float
+
+log = logging.getLogger(__name__)
+
+#: Labels of :func:`segment_mixture`.
+BACKGROUND, PELLET, SINTER = 0, 1, 2
+
+
+def green_dominance(image):
+    """``G - max(R, B)`` of an RGB image in [0, 1]: 1 for pure green, <= 0 for greys."""
+    rgb = as_float(image)
+    return rgb[..., 1] - np.maximum(rgb[..., 0], rgb[..., 2])
+
+
+def luma(image):
+    """Rec. 601 luma of an RGB image, in [0, 1]."""
+    rgb = as_float(image)
+    return rgb @ np.array([0.299, 0.587, 0.114], np.float32)
+
+
+def _split(values):
+    """Otsu's two-class split of ``values``: the threshold, the class means and the upper share.
+
+    Otsu's criterion is flat across the gap between the largest value of the lower class
+    and the smallest of the upper one; the threshold is put in the middle of that gap, so
+    flat colours (rendered screenshots) are split halfway between them rather than on the
+    lower one.
+    """
+    t = filters.threshold_otsu(values)
+    above = values > t
+    lo_v, hi_v = values[~above], values[above]
+    threshold = 0.5 * (float(lo_v.max()) + float(hi_v.min()))
+    return threshold, float(lo_v.mean()), float(hi_v.mean()), hi_v.size / values.size
+
+
+def _otsu(values, lo, hi):
+    """Automatic threshold of ``values`` (see :func:`_split`), kept inside [lo, hi]."""
+    if values.size == 0 or values.min() == values.max():
+        return 0.5 * (lo + hi)
+    return float(np.clip(_split(values)[0], lo, hi))
+
+
+def clean_mask(mask, *, min_size=64, hole_size=64, opening_px=0):
+    """Morphological clean-up: optional opening, drop small objects, fill small holes.
+
+    Parameters
+    ----------
+    mask : ndarray of bool
+    min_size : int
+        Objects smaller than this (px, 8-connected) are removed; 0 keeps all.
+    hole_size : int
+        Holes smaller than this (px) are filled; 0 fills none.
+    opening_px : int
+        Radius of a disc opening applied first; 0 skips it.
+    """
+    mask = np.asarray(mask, dtype=bool)
+    if opening_px > 0:
+        mask = ndimage.binary_opening(mask, structure=morphology.disk(opening_px))
+    if min_size > 0:
+        mask = morphology.remove_small_objects(mask, max_size=min_size - 1, connectivity=2)
+    if hole_size > 0:
+        mask = morphology.remove_small_holes(mask, max_size=hole_size - 1)
+    return mask
+
+
+def segment_material(image, *, threshold=None, min_size=64, hole_size=64, opening_px=0):
+    """Material mask of an image whose background is green.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image with a (pure or keyed) green background, e.g. from
+        :func:`replace_background` or a rendered screenshot.
+    threshold : float, optional
+        Green-dominance threshold in [0, 1]; pixels below it are material. Default:
+        Otsu, limited to [0.15, 0.85].
+    min_size, hole_size, opening_px : int
+        Clean-up, see :func:`clean_mask`.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        True where there is material.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import segment_material
+    >>> img = np.zeros((20, 20, 3), np.uint8); img[:] = (0, 255, 0); img[10:] = 255
+    >>> int(segment_material(img, min_size=0).sum())
+    200
+    """
+    feature = green_dominance(image)
+    if threshold is None:
+        threshold = _otsu(feature.ravel(), 0.15, 0.85)
+    elif not 0 < threshold < 1:
+        raise ValueError(f"material threshold must lie in (0, 1), got {threshold!r}")
+    log.debug("material threshold %.3f", threshold)
+    return clean_mask(feature < threshold, min_size=min_size, hole_size=hole_size, opening_px=opening_px)
+
+
+def _bimodal_otsu(values, min_contrast):
+    """Otsu threshold of a block if it holds both components (else NaN)."""
+    if values.size < 50 or values.min() == values.max():
+        return np.nan
+    t, low, high, share = _split(values)
+    if not 0.05 <= share <= 0.95 or high - low < min_contrast:
+        return np.nan
+    return t
+
+
+def luma_threshold_map(y, material, *, block_px, min_contrast=0.25):
+    """Pellet/sinter luma threshold per pixel, from Otsu on blocks, for uneven lighting.
+
+    Each ``block_px`` square block that holds both components (Otsu classes of at least
+    5% each whose mean lumas differ by ``min_contrast``) gets its own Otsu threshold;
+    other blocks take the nearest valid block's; the block values are smoothed and
+    interpolated bilinearly to every pixel. With no valid block the global Otsu
+    threshold of the material is used everywhere.
+
+    Parameters
+    ----------
+    y : ndarray of float, shape (H, W)
+        Luma (see :func:`luma`).
+    material : ndarray of bool, shape (H, W)
+    block_px : int
+        Block side, px.
+    min_contrast : float
+        Minimum luma difference of the two classes for a block to count.
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W)
+    """
+    height, width = y.shape
+    rows, cols = max(1, round(height / block_px)), max(1, round(width / block_px))
+    ri = np.linspace(0, height, rows + 1).astype(int)
+    ci = np.linspace(0, width, cols + 1).astype(int)
+    grid = np.full((rows, cols), np.nan)
+    for r in range(rows):
+        for c in range(cols):
+            block = material[ri[r] : ri[r + 1], ci[c] : ci[c + 1]]
+            grid[r, c] = _bimodal_otsu(y[ri[r] : ri[r + 1], ci[c] : ci[c + 1]][block], min_contrast)
+    valid = np.isfinite(grid)
+    if not valid.any():
+        return np.full(y.shape, _otsu(y[material], 0.05, 0.95), np.float32)
+    _, (ii, jj) = ndimage.distance_transform_edt(~valid, return_indices=True)
+    grid = ndimage.uniform_filter(grid[ii, jj], size=3, mode="nearest") if grid.size > 1 else grid
+    return cv2.resize(grid.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def segment_mixture(image, *, material=None, threshold=None, material_threshold=None, block_px=None, min_size=0):
+    """Label pellets (bright), sinter (dark) and background.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image with a green background.
+    material : ndarray of bool, optional
+        Material mask; computed with :func:`segment_material` if not given.
+    threshold : float, optional
+        Luma threshold in (0, 1): pellet above it, sinter at or below. Default: a
+        threshold map from Otsu on blocks (:func:`luma_threshold_map`), which follows
+        uneven lighting.
+    material_threshold : float, optional
+        Passed to :func:`segment_material` as ``threshold``.
+    block_px : int, optional
+        Block side of the threshold map; default a quarter of the shorter image side
+        (at least 32 px).
+    min_size : int
+        Pellet or sinter specks smaller than this (px) are given to the other
+        component; 0 (default) keeps the pixel classification as it is, which is
+        exact for rendered screenshots.
+
+    Returns
+    -------
+    ndarray of uint8, shape (H, W)
+        :data:`BACKGROUND` (0), :data:`PELLET` (1) or :data:`SINTER` (2).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import segment_mixture
+    >>> img = np.zeros((10, 30, 3), np.uint8); img[:] = (0, 255, 0)
+    >>> img[:, 10:20] = 255; img[:, 20:] = 80
+    >>> np.bincount(segment_mixture(img).ravel()).tolist()
+    [100, 100, 100]
+    """
+    if material is None:
+        material = segment_material(image, threshold=material_threshold)
+    material = np.asarray(material, dtype=bool)
+    y = luma(image)
+    if threshold is None:
+        if block_px is None:
+            block_px = max(32, min(y.shape) // 4)
+        elif not block_px >= 1:
+            raise ValueError(f"block_px must be a positive number of pixels, got {block_px!r}")
+        threshold = luma_threshold_map(y, material, block_px=int(block_px))
+        log.debug("pellet/sinter luma threshold %.3f-%.3f", threshold.min(), threshold.max())
+    elif not 0 < threshold < 1:
+        raise ValueError(f"pellet/sinter threshold must lie in (0, 1), got {threshold!r}")
+    pellet = material & (y > threshold)
+    if min_size > 0:
+        pellet = material & clean_mask(pellet, min_size=min_size, hole_size=min_size)
+    labels = np.full(material.shape, BACKGROUND, np.uint8)
+    labels[material] = SINTER
+    labels[pellet] = PELLET
+    return labels
