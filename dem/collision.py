@@ -16,7 +16,9 @@ by matching partners.
 import numpy as np
 import warp as wp
 
+
 from .layout import Kinematics, Spheres
+from .launch import launch_chunked
 from .precision import real, vec3
 
 
@@ -61,8 +63,9 @@ def _cell_ranges(keys: wp.array(dtype=wp.int32), n: wp.int32, cell_start: wp.arr
         cell_end[key] = k + 1
 
 
-@wp.kernel
-def _search(
+@wp.func
+def _search_one(
+    i: int,
     kin: Kinematics,
     sp: Spheres,
     inv_h: real,
@@ -83,7 +86,6 @@ def _search(
     new_xi: wp.array(dtype=vec3),
     new_mr: wp.array(dtype=vec3),
 ):
-    i = wp.tid()
     bi = sp.body[i]
     if kin.body_active[bi] == 0:
         if fill == 0:
@@ -138,10 +140,42 @@ def _search(
 
 
 @wp.kernel
-def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32)):
-    i = wp.tid()
-    if wp.length(kin.sphere_x[i] - x_ref[i]) > half_skin:
-        flags[0] = 1
+def _search(
+    kin: Kinematics,
+    sp: Spheres,
+    inv_h: real,
+    skin: real,
+    mask: wp.int32,
+    cell_start: wp.array(dtype=wp.int32),
+    cell_end: wp.array(dtype=wp.int32),
+    sorted_idx: wp.array(dtype=wp.int32),
+    fill: wp.int32,
+    counts: wp.array(dtype=wp.int32),
+    offsets: wp.array(dtype=wp.int32),
+    nbr: wp.array(dtype=wp.int32),
+    old_offsets: wp.array(dtype=wp.int32),
+    old_counts: wp.array(dtype=wp.int32),
+    old_nbr: wp.array(dtype=wp.int32),
+    old_xi: wp.array(dtype=vec3),
+    old_mr: wp.array(dtype=vec3),
+    new_xi: wp.array(dtype=vec3),
+    new_mr: wp.array(dtype=vec3),
+    n_spheres: int,
+    chunk: int,
+):
+    first = wp.tid() * chunk
+    for i in range(first, wp.min(first + chunk, n_spheres)):
+        _search_one(i, kin, sp, inv_h, skin, mask, cell_start, cell_end, sorted_idx, fill, counts, offsets, nbr,
+                    old_offsets, old_counts, old_nbr, old_xi, old_mr, new_xi, new_mr)
+
+
+@wp.kernel
+def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
+                           n_spheres: int, chunk: int):
+    first = wp.tid() * chunk
+    for i in range(first, wp.min(first + chunk, n_spheres)):
+        if wp.length(kin.sphere_x[i] - x_ref[i]) > half_skin:
+            flags[0] = 1
 
 
 class PairList:
@@ -205,15 +239,14 @@ class PairList:
             self._old_counts.zero_()
         args = [state.kin, m.spheres, inv_h, self.skin, self.mask, self.cell_start, self.cell_end, self.values]
         hist = [self._old_offsets, self._old_counts, old_nbr, state.pair_xi, state.pair_mr]
-        wp.launch(_search, ns, inputs=args + [0, self.counts, self.offsets, old_nbr] + hist + [state.pair_xi, state.pair_mr],
-                  device=dev)
+        launch_chunked(_search, ns, args + [0, self.counts, self.offsets, old_nbr] + hist + [state.pair_xi, state.pair_mr], dev)
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
         last = np.concatenate([self.offsets[ns - 1:].numpy(), self.counts[ns - 1:].numpy()])
         total = int(last[0] + last[1])
         self.nbr = wp.zeros(max(total, 1), dtype=wp.int32, device=dev)
         new_xi = wp.zeros(max(total, 1), dtype=vec3, device=dev)
         new_mr = wp.zeros(max(total, 1), dtype=vec3, device=dev)
-        wp.launch(_search, ns, inputs=args + [1, self.counts, self.offsets, self.nbr] + hist + [new_xi, new_mr], device=dev)
+        launch_chunked(_search, ns, args + [1, self.counts, self.offsets, self.nbr] + hist + [new_xi, new_mr], dev)
         state.pair_xi, state.pair_mr = new_xi, new_mr
         self.total = total
         self.builds += 1
@@ -222,8 +255,8 @@ class PairList:
     def needs_rebuild(self, state, flags) -> None:
         """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build."""
         if self.model.n_spheres:
-            wp.launch(_max_displacement_flag, self.model.n_spheres, inputs=[state.kin, self.x_ref, 0.5 * self.skin, flags],
-                      device=self.model.device)
+            launch_chunked(_max_displacement_flag, self.model.n_spheres, [state.kin, self.x_ref, 0.5 * self.skin, flags],
+                           self.model.device)
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

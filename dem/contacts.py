@@ -15,6 +15,8 @@ from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RE
                             closest_on_rect, closest_on_triangle, closest_on_tube)
 
 MAXWC = wp.constant(MAX_WALL_CONTACTS)
+MAX_WALL_CANDIDATES = 8  # walls near one sphere kept in the wall list
+MAXCAND = wp.constant(MAX_WALL_CANDIDATES)
 
 
 @wp.kernel
@@ -33,68 +35,74 @@ def pair_forces(
     dt: real,
     opt: ContactOptions,
     loads: Loads,
+    n_spheres: int,
+    chunk: int,
 ):
-    i = wp.tid()
-    cnt = counts[i]
-    if cnt == 0:
-        return
-    o0 = offsets[i]
-    bi = sp.body[i]
+    """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread cost)."""
     zero = vec3(real(0.0), real(0.0), real(0.0))
-    if kin.body_active[bi] == 0:
-        for k in range(o0, o0 + cnt):
-            xi_out[k] = zero
-            mr_out[k] = zero
-        return
-    x_i = kin.sphere_x[i]
-    r_i = sp.radius[i]
-    X_i = kin.body_x[bi]
-    v_bi = kin.body_v[bi]
-    w_bi = kin.body_w[bi]
-    m_i = bo.mass[bi]
-    ir_i = sp.i_roll[i]
-    mat_i = sp.material[i]
     M = pp.n_materials
-    row = (sp.world[i] * M + mat_i) * M
-    f_sum = zero
-    t_sum = zero
-    for k in range(o0, o0 + cnt):
-        j = nbr[k]
-        bj = sp.body[j]
-        x_j = kin.sphere_x[j]
-        r_j = sp.radius[j]
-        d = x_i - x_j
-        dist = wp.length(d)
-        delta = r_i + r_j - dist
-        if delta <= real(0.0) or kin.body_active[bj] == 0 or dist <= real(0.0):
-            xi_out[k] = zero
-            mr_out[k] = zero
+    first = wp.tid() * chunk
+    for i in range(first, wp.min(first + chunk, n_spheres)):
+        cnt = counts[i]
+        if cnt == 0:
             continue
-        n = d / dist
-        c_i = r_i - real(0.5) * delta
-        c_j = r_j - real(0.5) * delta
-        arm_i = (x_i - c_i * n) - X_i
-        X_j = kin.body_x[bj]
-        arm_j = (x_j + c_j * n) - X_j
-        w_bj = kin.body_w[bj]
-        v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
-        mat_j = sp.material[j]
-        m_j = bo.mass[bj]
-        ir_j = sp.i_roll[j]
-        f, mroll, xi_new, mr_new = hertz_mindlin(
-            n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
-            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
-            r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
-            pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
-        )
-        xi_out[k] = xi_new
-        mr_out[k] = mr_new
-        f_sum += f
-        t_sum += wp.cross(arm_i, f) + mroll
-        wp.atomic_add(loads.f, bj, -f)
-        wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
-    wp.atomic_add(loads.f, bi, f_sum)
-    wp.atomic_add(loads.t, bi, t_sum)
+        o0 = offsets[i]
+        bi = sp.body[i]
+        if kin.body_active[bi] == 0:
+            for k in range(o0, o0 + cnt):
+                xi_out[k] = zero
+                mr_out[k] = zero
+            continue
+        x_i = kin.sphere_x[i]
+        r_i = sp.radius[i]
+        X_i = kin.body_x[bi]
+        v_bi = kin.body_v[bi]
+        w_bi = kin.body_w[bi]
+        m_i = bo.mass[bi]
+        ir_i = sp.i_roll[i]
+        mat_i = sp.material[i]
+        row = (sp.world[i] * M + mat_i) * M
+        f_sum = zero
+        t_sum = zero
+        touched = int(0)
+        for k in range(o0, o0 + cnt):
+            j = nbr[k]
+            x_j = kin.sphere_x[j]
+            r_j = sp.radius[j]
+            d = x_i - x_j
+            dist = wp.length(d)
+            delta = r_i + r_j - dist
+            bj = sp.body[j]
+            if delta <= real(0.0) or dist <= real(0.0) or kin.body_active[bj] == 0:
+                xi_out[k] = zero
+                mr_out[k] = zero
+                continue
+            n = d / dist
+            c_i = r_i - real(0.5) * delta
+            c_j = r_j - real(0.5) * delta
+            arm_i = (x_i - c_i * n) - X_i
+            arm_j = (x_j + c_j * n) - kin.body_x[bj]
+            w_bj = kin.body_w[bj]
+            v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
+            mat_j = sp.material[j]
+            m_j = bo.mass[bj]
+            ir_j = sp.i_roll[j]
+            f, mroll, xi_new, mr_new = hertz_mindlin(
+                n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
+                pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
+                r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
+                pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
+            )
+            xi_out[k] = xi_new
+            mr_out[k] = mr_new
+            f_sum += f
+            t_sum += wp.cross(arm_i, f) + mroll
+            touched = 1
+            wp.atomic_add(loads.f, bj, -f)
+            wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
+        if touched != 0:
+            wp.atomic_add(loads.f, bi, f_sum)
+            wp.atomic_add(loads.t, bi, t_sum)
 
 
 @wp.kernel
@@ -143,10 +151,10 @@ def _wall_contact(
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
     """Apply one wall contact of sphere s (normal n_l in the wall's t = 0 frame, overlap
-    delta); returns the next free history slot."""
-    q = wa.rot[k]
-    n = wp.quat_rotate(q, n_l)
-    moved_pivot = wa.pivot[k] + wa.disp[k]
+    delta), storing its history in slot nslot if there is room."""
+    n = n_l
+    if wa.moving[k] != 0:
+        n = wp.quat_rotate(wa.rot[k], n_l)
     x = kin.sphere_x[s]
     r = sp.radius[s]
     b = sp.body[s]
@@ -156,13 +164,13 @@ def _wall_contact(
     arm = p - X
     w_b = kin.body_w[b]
     om = wa.omega[k]
-    v_wall = wa.vel[k] + wp.cross(om, p - moved_pivot)
+    v_wall = wa.vel[k] + wp.cross(om, p - (wa.pivot[k] + wa.disp[k]))
     v_rel = kin.body_v[b] + wp.cross(w_b, arm) - v_wall
     zero = vec3(real(0.0), real(0.0), real(0.0))
     xi_old = zero
     mr_old = zero
     base = s * MAXWC
-    for m in range(MAXWC):
+    for m in range(hist_in.count[s]):
         if hist_in.wall[base + m] == k and hist_in.sub[base + m] == sub:
             xi_old = hist_in.xi[base + m]
             mr_old = hist_in.mr[base + m]
@@ -182,7 +190,6 @@ def _wall_contact(
         hist_out.sub[base + nslot] = sub
         hist_out.xi[base + nslot] = xi_new
         hist_out.mr[base + nslot] = mr_new
-    return nslot + 1
 
 
 @wp.func
@@ -192,122 +199,197 @@ def _mesh_triangle(wa: Walls, k: int, f: int):
     return wa.vertices[v0 + wa.triangles[t0]], wa.vertices[v0 + wa.triangles[t0 + 1]], wa.vertices[v0 + wa.triangles[t0 + 2]]
 
 
-@wp.kernel
-def wall_forces(
+@wp.func
+def _contacts_with_wall(
+    s: int, k: int, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
-    s = wp.tid()
-    base = s * MAXWC
-    for m in range(MAXWC):
-        hist_out.wall[base + m] = -1
-    b = sp.body[s]
-    if kin.body_active[b] == 0:
-        return
-    world = sp.world[s]
+    """Find the contacts of sphere s with wall k closer than ``reach`` (centre to surface).
+    With ``apply`` the contacts (reach = radius) exert forces and fill history slots;
+    returns nslot plus the number found."""
     x = kin.sphere_x[s]
     r = sp.radius[s]
-    nslot = int(0)
-    k0 = wa.world_start[world]
-    for k in range(k0, k0 + wa.world_count[world]):
+    xl = x
+    if wa.moving[k] != 0:
         pivot = wa.pivot[k]
         xl = pivot + wp.quat_rotate_inv(wa.rot[k], x - pivot - wa.disp[k])
-        kind = wa.kind[k]
-        c = wa.center[k]
-        ez = wa.ez[k]
-        if kind == PLANE:
-            g = wp.dot(xl - c, ez)
-            if g < r and g > -r:
-                nslot = _wall_contact(s, k, 0, ez, r - g, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
-                                      dt, opt, loads)
-        elif kind == RECT or kind == BOX:
-            nsub = 1
+    kind = wa.kind[k]
+    c = wa.center[k]
+    ez = wa.ez[k]
+    if kind == PLANE:
+        g = wp.dot(xl - c, ez)
+        if g < reach and g > -r:
+            if apply != 0:
+                _wall_contact(s, k, 0, ez, r - g, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
+            nslot += 1
+    elif kind == RECT or kind == BOX:
+        nsub = 1
+        if kind == BOX:
+            nsub = 6
+        for sub in range(nsub):
+            if (wa.flags[k] >> sub) & 1 == 1:
+                continue
+            fc = c
+            fn = ez
+            fu = wa.ex[k]
+            fv = wa.ey[k]
+            hu = wa.size[k][0]
+            hv = wa.size[k][1]
             if kind == BOX:
-                nsub = 6
-            for sub in range(nsub):
-                if (wa.flags[k] >> sub) & 1 == 1:
-                    continue
-                fc = c
-                fn = ez
-                fu = wa.ex[k]
-                fv = wa.ey[k]
-                hu = wa.size[k][0]
-                hv = wa.size[k][1]
-                if kind == BOX:
-                    fc, fn, fu, fv, hu, hv = box_face(sub, c, wa.ex[k], wa.ey[k], ez, wa.size[k])
-                cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
-                dv = xl - cp
-                dist = wp.length(dv)
-                if dist < r:
+                fc, fn, fu, fv, hu, hv = box_face(sub, c, wa.ex[k], wa.ey[k], ez, wa.size[k])
+            cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
+            dv = xl - cp
+            dist = wp.length(dv)
+            if dist < reach:
+                if apply != 0:
                     nl = fn
                     if dist > real(0.0):
                         nl = dv / dist
                     elif kind == BOX:
                         nl = wp.normalize(c - fc)  # centre on the face: push into the box
-                    nslot = _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
-                                          dt, opt, loads)
-        elif kind == CYLINDER:
-            radius = wa.size[k][0]
-            hz = wa.size[k][1]
-            for sub in range(3):
-                if sub > 0 and (wa.flags[k] >> (sub - 1)) & 1 == 0:
-                    continue
-                cp = c
-                fallback = ez
-                if sub == 0:
-                    cp, er = closest_on_tube(xl, c, ez, radius, hz)
-                    fallback = -er
-                elif sub == 1:
-                    cp = closest_on_disk(xl, c - hz * ez, ez, radius)
-                else:
-                    cp = closest_on_disk(xl, c + hz * ez, ez, radius)
-                    fallback = -ez
-                dv = xl - cp
-                dist = wp.length(dv)
-                if dist < r:
+                    _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
+                nslot += 1
+    elif kind == CYLINDER:
+        radius = wa.size[k][0]
+        hz = wa.size[k][1]
+        for sub in range(3):
+            if sub > 0 and (wa.flags[k] >> (sub - 1)) & 1 == 0:
+                continue
+            cp = c
+            fallback = ez
+            if sub == 0:
+                cp, er = closest_on_tube(xl, c, ez, radius, hz)
+                fallback = -er
+            elif sub == 1:
+                cp = closest_on_disk(xl, c - hz * ez, ez, radius)
+            else:
+                cp = closest_on_disk(xl, c + hz * ez, ez, radius)
+                fallback = -ez
+            dv = xl - cp
+            dist = wp.length(dv)
+            if dist < reach:
+                if apply != 0:
                     nl = fallback
                     if dist > real(0.0):
                         nl = dv / dist
-                    nslot = _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
-                                          dt, opt, loads)
-        elif kind == MESH:
-            lo = wp.vec3(wp.float32(xl[0] - r), wp.float32(xl[1] - r), wp.float32(xl[2] - r))
-            hi = wp.vec3(wp.float32(xl[0] + r), wp.float32(xl[1] + r), wp.float32(xl[2] + r))
-            # first pass: is any contact in a face interior?
-            any_face = int(0)
-            face = int(0)
-            query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
-            while wp.mesh_query_aabb_next(query, face):
-                a, bb, cc = _mesh_triangle(wa, k, face)
-                cp, region = closest_on_triangle(xl, a, bb, cc)
-                if region == FACE and wp.length(xl - cp) < r:
-                    any_face = 1
-            query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
-            while wp.mesh_query_aabb_next(query, face):
-                a, bb, cc = _mesh_triangle(wa, k, face)
-                cp, region = closest_on_triangle(xl, a, bb, cc)
-                dv = xl - cp
-                dist = wp.length(dv)
-                if dist >= r:
-                    continue
-                keep = int(1)
-                if region == EDGE_OR_VERTEX:
-                    if any_face == 1:
-                        keep = 0
-                    else:
-                        # keep an edge/vertex point once: from the lowest triangle index that shares it
-                        tol = real(1e-9) * r
-                        other = int(0)
-                        q2 = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
-                        while wp.mesh_query_aabb_next(q2, other):
-                            if other < face:
-                                a2, b2, c2 = _mesh_triangle(wa, k, other)
-                                cp2, region2 = closest_on_triangle(xl, a2, b2, c2)
-                                if wp.length(cp2 - cp) <= tol:
-                                    keep = 0
-                if keep == 1:
+                    _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
+                nslot += 1
+    elif kind == MESH:
+        lo = wp.vec3(wp.float32(xl[0] - reach), wp.float32(xl[1] - reach), wp.float32(xl[2] - reach))
+        hi = wp.vec3(wp.float32(xl[0] + reach), wp.float32(xl[1] + reach), wp.float32(xl[2] + reach))
+        # first pass: is any contact in a face interior?
+        any_face = int(0)
+        face = int(0)
+        query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+        while wp.mesh_query_aabb_next(query, face):
+            a, bb, cc = _mesh_triangle(wa, k, face)
+            cp, region = closest_on_triangle(xl, a, bb, cc)
+            if region == FACE and wp.length(xl - cp) < reach:
+                any_face = 1
+        query = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+        while wp.mesh_query_aabb_next(query, face):
+            a, bb, cc = _mesh_triangle(wa, k, face)
+            cp, region = closest_on_triangle(xl, a, bb, cc)
+            dv = xl - cp
+            dist = wp.length(dv)
+            if dist >= reach:
+                continue
+            keep = int(1)
+            if region == EDGE_OR_VERTEX and apply != 0:
+                if any_face == 1:
+                    keep = 0
+                else:
+                    # keep an edge/vertex point once: from the lowest triangle index that shares it
+                    tol = real(1e-9) * r
+                    other = int(0)
+                    q2 = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+                    while wp.mesh_query_aabb_next(q2, other):
+                        if other < face:
+                            a2, b2, c2 = _mesh_triangle(wa, k, other)
+                            cp2, region2 = closest_on_triangle(xl, a2, b2, c2)
+                            if wp.length(cp2 - cp) <= tol:
+                                keep = 0
+            if keep == 1:
+                if apply != 0:
                     nl = wp.normalize(wp.cross(bb - a, cc - a))
                     if dist > real(0.0):
                         nl = dv / dist
-                    nslot = _wall_contact(s, k, face, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
-                                          dt, opt, loads)
+                    _wall_contact(s, k, face, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt,
+                                  loads)
+                nslot += 1
+    return nslot
+
+
+@wp.kernel
+def wall_candidates(
+    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls, hist: WallHistory, skin: real,
+    dt: real, opt: ContactOptions, loads: Loads, cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
+):
+    """Walls of its world within radius + skin of each sphere (moving walls always);
+    ncand = -1 when there are more than MAXCAND (then every wall is checked)."""
+    s = wp.tid()
+    world = sp.world[s]
+    r = sp.radius[s]
+    n = int(0)
+    k0 = wa.world_start[world]
+    if kin.body_active[sp.body[s]] != 0:
+        for k in range(k0, k0 + wa.world_count[world]):
+            near = wa.moving[k]
+            if near == 0:
+                near = _contacts_with_wall(s, k, r + skin, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads)
+            if near > 0:
+                if n < MAXCAND:
+                    cand[s * MAXCAND + n] = k
+                n += 1
+    if n > MAXCAND:
+        n = -1
+    ncand[s] = n
+
+
+@wp.kernel
+def wall_forces(
+    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
+    hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
+    near: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
+    n_near: int, chunk: int,
+):
+    """Wall contacts of the spheres listed in ``near`` (those with nearby walls)."""
+    first = wp.tid() * chunk
+    for m in range(first, wp.min(first + chunk, n_near)):
+        s = near[m]
+        nc = ncand[s]
+        nslot = int(0)
+        if kin.body_active[sp.body[s]] != 0:
+            r = sp.radius[s]
+            if nc > 0:
+                for c in range(nc):
+                    nslot = _contacts_with_wall(s, cand[s * MAXCAND + c], r, 1, nslot, kin, sp, bo, pp, wa, hist_in,
+                                                hist_out, dt, opt, loads)
+            else:
+                world = sp.world[s]
+                k0 = wa.world_start[world]
+                for k in range(k0, k0 + wa.world_count[world]):
+                    nslot = _contacts_with_wall(s, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt,
+                                                loads)
+        hist_out.count[s] = wp.min(nslot, MAXWC)
+
+
+@wp.kernel
+def near_wall_flags(ncand: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int32), hist_a: WallHistory,
+                    hist_b: WallHistory):
+    """Flag spheres with nearby walls; clear the wall-contact counts of the others in both buffers."""
+    s = wp.tid()
+    if ncand[s] != 0:
+        flag[s] = 1
+    else:
+        flag[s] = 0
+        hist_a.count[s] = 0
+        hist_b.count[s] = 0
+
+
+@wp.kernel
+def near_wall_scatter(flag: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.int32)):
+    s = wp.tid()
+    if flag[s] != 0:
+        near[pos[s]] = s

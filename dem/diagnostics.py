@@ -31,7 +31,7 @@ def contact_counts(sim) -> tuple[int, int]:
     if m.n_spheres and p.valid:
         wp.launch(_count_pair_contacts, m.n_spheres,
                   inputs=[sim.state.kin, m.spheres, p.offsets, p.counts, p.nbr, out], device=m.device)
-    walls = int((sim.state.wall_hist.wall.numpy() >= 0).sum())
+    walls = int(sim.state.wall_hist.count.numpy().sum())
     return int(out.numpy()[0]), walls
 
 

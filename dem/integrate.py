@@ -31,13 +31,19 @@ def _rotate_about(q: quat, L_b: vec3, axis: int, angle: real):
 def advance_orientation(q: quat, L: vec3, inv_i: vec3, dt: real):
     """Orientation after dt of a free body with angular momentum L (world frame);
     returns (q_new, omega_new in the world frame)."""
-    L_b = wp.quat_rotate_inv(q, L)
     if inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]:
+        # isotropic body: exact rotation by w dt (series for sin and cos of small angles)
         w = L * inv_i[0]
-        wl = wp.length(w)
-        if wl > real(0.0):
-            q = wp.quat_from_axis_angle(w / wl, wl * dt) * q
-        return wp.normalize(q), w
+        h = real(0.5) * dt
+        a2 = wp.dot(w, w) * h * h  # (half angle)^2
+        c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
+        s = h * (real(1.0) - a2 * (real(0.16666666666666666) - a2 * real(0.008333333333333333)))
+        if a2 > real(1e-4):
+            a = wp.sqrt(a2)
+            c = wp.cos(a)
+            s = wp.sin(a) * h / a
+        return wp.normalize(quat(w[0] * s, w[1] * s, w[2] * s, c) * q), w
+    L_b = wp.quat_rotate_inv(q, L)
     h = real(0.5) * dt
     q, L_b = _rotate_about(q, L_b, 0, L_b[0] * inv_i[0] * h)
     q, L_b = _rotate_about(q, L_b, 1, L_b[1] * inv_i[1] * h)
@@ -55,89 +61,69 @@ def _finite3(a: vec3):
 
 
 @wp.func
-def _place_and_check(
-    b: int, x: vec3, q: quat, v: vec3, L: vec3, w: vec3, bo: Bodies, sp: Spheres, out: Kinematics,
-    lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
-):
-    out.body_x[b] = x
-    out.body_q[b] = q
-    out.body_v[b] = v
-    out.body_L[b] = L
-    out.body_w[b] = w
-    active = int(1)
-    if not (_finite3(x) and _finite3(v) and _finite3(w)):
-        wp.atomic_min(flags, FLAG_BAD_BODY, b)
-    world = bo.world[b]
-    dlo = lo[world]
-    dhi = hi[world]
-    if x[0] < dlo[0] or x[1] < dlo[1] or x[2] < dlo[2] or x[0] > dhi[0] or x[1] > dhi[1] or x[2] > dhi[2]:
-        active = 0
-        wp.atomic_add(removed, world, 1)
-        flags[FLAG_REMOVED] = 1
-        flags[FLAG_REBUILD] = 1
-    out.body_active[b] = active
-    s0 = bo.sphere_start[b]
-    for s in range(s0, s0 + bo.sphere_count[b]):
-        out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
-
-
-@wp.func
-def _copy_inactive(b: int, bo: Bodies, kin: Kinematics, out: Kinematics):
-    out.body_x[b] = kin.body_x[b]
-    out.body_q[b] = kin.body_q[b]
-    out.body_v[b] = kin.body_v[b]
-    out.body_L[b] = kin.body_L[b]
-    out.body_w[b] = kin.body_w[b]
-    out.body_active[b] = 0
-    s0 = bo.sphere_start[b]
-    for s in range(s0, s0 + bo.sphere_count[b]):
-        out.sphere_x[s] = kin.sphere_x[s]
+def _outside(x: vec3, lo: vec3, hi: vec3):
+    return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
 
 
 @wp.kernel
-def euler_step(
-    bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, out: Kinematics,
+def advance_bodies(
+    bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
     lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
+    n_bodies: int, chunk: int,
 ):
-    b = wp.tid()
-    if kin.body_active[b] == 0:
-        _copy_inactive(b, bo, kin, out)
-        return
-    v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * dt
-    x = kin.body_x[b] + v * dt
-    L = kin.body_L[b] + loads.t[b] * dt
-    q, w = advance_orientation(kin.body_q[b], L, bo.inv_inertia[b], dt)
-    _place_and_check(b, x, q, v, L, w, bo, sp, out, lo, hi, removed, flags)
+    """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
+    drift by dt, place the spheres, remove bodies outside their world's domain and
+    record the lowest non-finite body. Bodies tid*chunk ... (chunks amortise the
+    CPU's per-thread cost)."""
+    first = wp.tid() * chunk
+    for b in range(first, wp.min(first + chunk, n_bodies)):
+        s0 = bo.sphere_start[b]
+        s1 = s0 + bo.sphere_count[b]
+        if kin.body_active[b] == 0:
+            out.body_x[b] = kin.body_x[b]
+            out.body_q[b] = kin.body_q[b]
+            out.body_v[b] = kin.body_v[b]
+            out.body_L[b] = kin.body_L[b]
+            out.body_w[b] = kin.body_w[b]
+            out.body_active[b] = 0
+            for s in range(s0, s1):
+                out.sphere_x[s] = kin.sphere_x[s]
+            continue
+        v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
+        x = kin.body_x[b] + v * dt
+        L = kin.body_L[b] + loads.t[b] * kick
+        q, w = advance_orientation(kin.body_q[b], L, bo.inv_inertia[b], dt)
+        out.body_x[b] = x
+        out.body_q[b] = q
+        out.body_v[b] = v
+        out.body_L[b] = L
+        out.body_w[b] = w
+        active = int(1)
+        if not (_finite3(x) and _finite3(v) and _finite3(w)):
+            wp.atomic_min(flags, FLAG_BAD_BODY, b)
+        world = bo.world[b]
+        if _outside(x, lo[world], hi[world]):
+            active = 0
+            wp.atomic_add(removed, world, 1)
+            flags[FLAG_REMOVED] = 1
+            flags[FLAG_REBUILD] = 1
+        out.body_active[b] = active
+        for s in range(s0, s1):
+            out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
 
 
 @wp.kernel
-def verlet_drift(
-    bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, out: Kinematics,
-    lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
-):
-    """First half of velocity Verlet: half kick with the old loads, then drift."""
-    b = wp.tid()
-    if kin.body_active[b] == 0:
-        _copy_inactive(b, bo, kin, out)
-        return
-    h = real(0.5) * dt
-    v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * h
-    x = kin.body_x[b] + v * dt
-    L = kin.body_L[b] + loads.t[b] * h
-    q, w = advance_orientation(kin.body_q[b], L, bo.inv_inertia[b], dt)
-    _place_and_check(b, x, q, v, L, w, bo, sp, out, lo, hi, removed, flags)
-
-
-@wp.kernel
-def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinematics):
+def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinematics, n_bodies: int, chunk: int):
     """Second half of velocity Verlet: half kick with the new loads (in place)."""
-    b = wp.tid()
-    if kin.body_active[b] == 0:
-        return
     h = real(0.5) * dt
-    kin.body_v[b] = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * h
-    L = kin.body_L[b] + loads.t[b] * h
-    kin.body_L[b] = L
-    inv_i = bo.inv_inertia[b]
-    L_b = wp.quat_rotate_inv(kin.body_q[b], L)
-    kin.body_w[b] = wp.quat_rotate(kin.body_q[b], vec3(L_b[0] * inv_i[0], L_b[1] * inv_i[1], L_b[2] * inv_i[2]))
+    first = wp.tid() * chunk
+    for b in range(first, wp.min(first + chunk, n_bodies)):
+        if kin.body_active[b] == 0:
+            continue
+        kin.body_v[b] = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * h
+        L = kin.body_L[b] + loads.t[b] * h
+        kin.body_L[b] = L
+        inv_i = bo.inv_inertia[b]
+        q = kin.body_q[b]
+        L_b = wp.quat_rotate_inv(q, L)
+        kin.body_w[b] = wp.quat_rotate(q, vec3(L_b[0] * inv_i[0], L_b[1] * inv_i[1], L_b[2] * inv_i[2]))

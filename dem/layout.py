@@ -74,6 +74,7 @@ class Walls:
     """Wall primitives in their frame at t = 0, their motion schedules and current pose."""
 
     kind: wp.array(dtype=wp.int32)
+    moving: wp.array(dtype=wp.int32)  # 1 if the wall has a motion schedule
     material: wp.array(dtype=wp.int32)
     flags: wp.array(dtype=wp.int32)
     center: wp.array(dtype=vec3)
@@ -112,7 +113,8 @@ class Walls:
 class WallHistory:
     """Per-sphere slots of wall contacts: (wall, sub-element) key and stored springs."""
 
-    wall: wp.array(dtype=wp.int32)  # -1 for an empty slot
+    count: wp.array(dtype=wp.int32)  # slots in use per sphere
+    wall: wp.array(dtype=wp.int32)
     sub: wp.array(dtype=wp.int32)
     xi: wp.array(dtype=vec3)
     mr: wp.array(dtype=vec3)

@@ -122,6 +122,7 @@ class Model:
         n = len(specs)
         wa = Walls()
         wa.kind = _arr(np.array([KIND_NAMES[w.kind] for w in specs], np.int32), wp.int32, dev)
+        wa.moving = _arr(np.array([0 if w.motion.is_static else 1 for w in specs], np.int32), wp.int32, dev)
         wa.material = _arr(np.array([w.material for w in specs], np.int32), wp.int32, dev)
         wa.flags = _arr(np.array([w.flags for w in specs], np.int32), wp.int32, dev)
         wa.center = _arr(np.array([w.center for w in specs], float).reshape(n, 3), vec3, dev)

@@ -15,6 +15,7 @@ import warp as wp
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
+from .launch import launch_chunked
 from .precision import real, vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
@@ -102,6 +103,12 @@ class Solver:
         self.contact_options = co
         self.gravity = vec3(*model.gravity)
         dev = model.device
+        self.wall_cand = wp.zeros(max(model.n_spheres, 1) * contacts.MAX_WALL_CANDIDATES, dtype=wp.int32, device=dev)
+        self.wall_ncand = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
+        self._near_flag = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
+        self._near_pos = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
+        self.near = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
+        self.n_near = 0
         self._flags = wp.zeros(4, dtype=wp.int32, device=dev)
         self._flags_init = wp.array([0, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
         self._rebuild = True
@@ -113,9 +120,28 @@ class Solver:
         if m.n_walls and m.has_moving_walls:
             wp.launch(contacts.wall_poses, m.n_walls, inputs=[m.walls, t], device=m.device)
 
+    def rebuild_lists(self, state, spare):
+        """Rebuild the neighbour list and the list of spheres near walls from ``state``
+        (``spare`` is the other buffer, whose wall-contact counts are cleared too)."""
+        m = self.model
+        self.pairs.rebuild(state)
+        if m.n_walls and m.n_spheres:
+            self.update_walls(state.time)
+            wp.launch(contacts.wall_candidates, m.n_spheres,
+                      inputs=[state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
+                              self.contact_options, state.loads, self.wall_cand, self.wall_ncand], device=m.device)
+            wp.launch(contacts.near_wall_flags, m.n_spheres,
+                      inputs=[self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist], device=m.device)
+            wp.utils.array_scan(self._near_flag, self._near_pos, inclusive=False)
+            wp.launch(contacts.near_wall_scatter, m.n_spheres, inputs=[self._near_flag, self._near_pos, self.near],
+                      device=m.device)
+            ns = m.n_spheres
+            self.n_near = int(self._near_pos[ns - 1:].numpy()[0] + self._near_flag[ns - 1:].numpy()[0])
+
     def compute_loads(self, kin_state, hist_in, hist_out, loads_state):
         """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
         m = self.model
+        dev = m.device
         loads_state.loads.f.zero_()
         loads_state.loads.t.zero_()
         if m.n_walls:
@@ -124,14 +150,15 @@ class Solver:
         if m.n_spheres == 0:
             return
         p = self.pairs
-        wp.launch(contacts.pair_forces, m.n_spheres,
-                  inputs=[kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
-                          hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                          loads_state.loads], device=m.device)
+        launch_chunked(contacts.pair_forces, m.n_spheres,
+                       [kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
+                        hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
+                        loads_state.loads], dev)
         if m.n_walls:
-            wp.launch(contacts.wall_forces, m.n_spheres,
-                      inputs=[kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist,
-                              hist_out.wall_hist, self.dt, self.contact_options, loads_state.loads], device=m.device)
+            launch_chunked(contacts.wall_forces, self.n_near,
+                           [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
+                            self.dt, self.contact_options, loads_state.loads, self.near, self.wall_cand,
+                            self.wall_ncand], dev)
 
     def step(self, state_in, state_out):
         """Advance ``state_in`` by ``self.dt`` into ``state_out``."""
@@ -139,7 +166,7 @@ class Solver:
         dev = m.device
         dt = self.dt
         if self._rebuild or not self.pairs.valid:
-            self.pairs.rebuild(state_in)
+            self.rebuild_lists(state_in, state_out)
             self._rebuild = False
             self._forces_valid = False
         self._flags.assign(self._flags_init)
@@ -148,24 +175,21 @@ class Solver:
         if self.options.integrator == "euler":
             self.update_walls(state_in.time)
             self.compute_loads(state_in, state_in, state_out, state_in)
-            if m.n_bodies:
-                wp.launch(integrate.euler_step, m.n_bodies,
-                          inputs=[m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, state_out.kin] + integ,
-                          device=dev)
+            launch_chunked(integrate.advance_bodies, m.n_bodies,
+                           [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt, state_out.kin] + integ,
+                           dev)
         else:
             if not self._forces_valid:
                 # loads of the initial configuration; the history written here is discarded
                 self.update_walls(state_in.time)
                 self.compute_loads(state_in, state_in, state_out, state_in)
-            if m.n_bodies:
-                wp.launch(integrate.verlet_drift, m.n_bodies,
-                          inputs=[m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, state_out.kin] + integ,
-                          device=dev)
+            launch_chunked(integrate.advance_bodies, m.n_bodies,
+                           [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
+                            state_out.kin] + integ, dev)
             self.update_walls(state_in.time + dt)
             self.compute_loads(state_out, state_in, state_out, state_out)
-            if m.n_bodies:
-                wp.launch(integrate.verlet_kick, m.n_bodies,
-                          inputs=[m.bodies, state_out.loads, self.gravity, dt, state_out.kin], device=dev)
+            launch_chunked(integrate.verlet_kick, m.n_bodies,
+                           [m.bodies, state_out.loads, self.gravity, dt, state_out.kin], dev)
             self._forces_valid = True
         self.pairs.needs_rebuild(state_out, self._flags)
         state_out.time = state_in.time + dt

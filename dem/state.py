@@ -40,6 +40,7 @@ class State:
         ld.t = wp.zeros(nb, dtype=vec3, device=dev)
         self.loads = ld
         wh = WallHistory()
+        wh.count = wp.zeros(ns, dtype=wp.int32, device=dev)
         wh.wall = wp.full(ns * MAX_WALL_CONTACTS, -1, dtype=wp.int32, device=dev)
         wh.sub = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=wp.int32, device=dev)
         wh.xi = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=vec3, device=dev)
@@ -112,7 +113,7 @@ class State:
             getattr(self.kin, name).assign(getattr(other.kin, name))
         for name in ("f", "t"):
             getattr(self.loads, name).assign(getattr(other.loads, name))
-        for name in ("wall", "sub", "xi", "mr"):
+        for name in ("count", "wall", "sub", "xi", "mr"):
             getattr(self.wall_hist, name).assign(getattr(other.wall_hist, name))
         self.pair_xi = wp.clone(other.pair_xi)
         self.pair_mr = wp.clone(other.pair_mr)
