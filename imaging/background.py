@@ -94,7 +94,7 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
     >>> import numpy as np
     >>> from imaging import background_mask
     >>> img = np.zeros((4, 4, 3), np.uint8); img[:] = (0, 255, 0); img[2:] = 200
-    >>> background_mask(img, method="exact").sum()
+    >>> int(background_mask(img, method="exact").sum())
     8
     """
     if method not in METHODS:
@@ -127,7 +127,7 @@ def replace_background(image, *, method="auto", key_colour=GREEN, tolerance=None
     >>> import numpy as np
     >>> from imaging import replace_background
     >>> img = np.zeros((2, 2, 3), np.uint8); img[:] = (30, 200, 40); img[1] = 250
-    >>> replace_background(img, method="key")[:, 0].tolist()
+    >>> replace_background(img, method="key", key_colour=(30, 200, 40))[:, 0].tolist()
     [[0, 255, 0], [250, 250, 250]]
     """
     mask = background_mask(

@@ -144,7 +144,8 @@ def fit_line(x, y):
     if x.size < 3:
         raise NoEdgeError(f"need at least 3 edge points to fit a line, got {x.size}")
     step = max(1, x.size // 400)
-    b, a = stats.theilslopes(y[::step], x[::step])[:2]
+    b = stats.theilslopes(y[::step], x[::step])[0]
+    a = float(np.median(y - b * x))
     weights = np.ones_like(x)
     for _ in range(100):
         r = y - (a + b * x)

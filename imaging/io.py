@@ -114,8 +114,8 @@ def as_float(image):
     --------
     >>> import numpy as np
     >>> from imaging import as_float
-    >>> as_float(np.array([[[0, 128, 255]]], np.uint8)).round(3).tolist()
-    [[[0.0, 0.502, 1.0]]]
+    >>> [round(float(v), 3) for v in as_float(np.array([[[0, 128, 255]]], np.uint8))[0, 0]]
+    [0.0, 0.502, 1.0]
     """
     image = np.asarray(image)
     if image.ndim != 3 or image.shape[2] != 3:

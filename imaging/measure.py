@@ -95,11 +95,12 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
 
 
 def segment_image(image, *, roi=None, background="auto", plate=None, key_colour=GREEN, tolerance=None,
-                  threshold=None, material_threshold=None, min_size=64):
+                  threshold=None, material_threshold=None, min_size=0):
     """Mixture labels (0 background, 1 pellet, 2 sinter) of the ROI of one image.
 
     Arguments as for :func:`measure_aor`; ``threshold`` is the pellet/sinter luma threshold
-    and ``material_threshold`` the material one.
+    and ``material_threshold`` the material one. Specks are kept by default (``min_size=0``)
+    so that a rendered screenshot is labelled exactly.
     """
     green = prepare(image, roi=roi, background=background, plate=plate, key_colour=key_colour, tolerance=tolerance)
     material = material_of(green, threshold=material_threshold, min_size=min_size)

@@ -64,8 +64,9 @@ def folder_summary(rows, metrics, *, settings=None):
     Examples
     --------
     >>> from imaging.results import folder_summary
-    >>> rows = [{"aor_deg": 40.0, "status": "ok"}, {"aor_deg": 42.0, "status": "ok"},
-    ...         {"aor_deg": float("nan"), "status": "no_edge: flat"}]
+    >>> rows = [{"file": "a.png", "aor_deg": 40.0, "status": "ok"},
+    ...         {"file": "b.png", "aor_deg": 42.0, "status": "ok"},
+    ...         {"file": "c.png", "aor_deg": float("nan"), "status": "no_edge: flat"}]
     >>> s = folder_summary(rows, ["aor_deg"])
     >>> s["images"], s["measured"], s["metrics"]["aor_deg"]["mean"]
     (3, 2, 41.0)

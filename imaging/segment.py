@@ -175,7 +175,8 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     image : ndarray, shape (H, W, 3)
         RGB image with a green background.
     material : ndarray of bool, optional
-        Material mask; computed with :func:`segment_material` if not given.
+        Material mask; default :func:`segment_material` without clean-up (so that a
+        rendered screenshot is labelled exactly).
     threshold : float, optional
         Luma threshold in (0, 1): pellet above it, sinter at or below. Default: a
         threshold map from Otsu on blocks (:func:`luma_threshold_map`), which follows
@@ -205,7 +206,7 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     [100, 100, 100]
     """
     if material is None:
-        material = segment_material(image, threshold=material_threshold)
+        material = segment_material(image, threshold=material_threshold, min_size=0, hole_size=0)
     material = np.asarray(material, dtype=bool)
     y = luma(image)
     if threshold is None:

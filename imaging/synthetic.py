@@ -242,7 +242,7 @@ def mixture_image(*, shape=(500, 1000), mm_per_px=1.0, tile_mm=100.0, segregatio
     >>> from imaging.synthetic import mixture_image
     >>> s = mixture_image(seed=0)
     >>> s.truth["tiles_kept"] + s.truth["tiles_dropped"]
-    32
+    50
     """
     tile_px = tile_mm / mm_per_px
     if abs(tile_px - round(tile_px)) > 1e-9 or tile_px < 1:

@@ -1,0 +1,44 @@
+"""Photo-like images: shaded particles, clutter or green screen, uneven light, noise, blur, JPEG."""
+
+import pytest
+
+from imaging import measure_aor, measure_rsd
+from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
+
+
+@pytest.mark.parametrize("angle, material", [(15.0, "pellet"), (27.0, "sinter"), (40.5, "mixture"),
+                                             (45.9, "sinter"), (55.0, "pellet")])
+@pytest.mark.parametrize("scene", ["clutter", "green"])
+def test_photo_slope_within_1_5_degrees(angle, material, scene):
+    sample = slope_image(angle_deg=angle, material=material, descends="left", seed=int(angle))
+    photo = photo_like(sample, background=scene, seed=int(angle) + 1)
+    result = measure_aor(photo.image, background="auto", plate=photo.plate if scene == "clutter" else None)
+    assert abs(result.aor_deg - angle) < 1.5
+
+
+@pytest.mark.parametrize("scene", ["clutter", "green"])
+def test_photo_heap_flanks_within_1_5_degrees(scene):
+    sample = heap_image(left_deg=28.0, right_deg=24.0, material="mixture", seed=5)
+    photo = photo_like(sample, background=scene, seed=6, blur=1.5, jpeg_quality=60)
+    result = measure_aor(photo.image, kind="heap", plate=photo.plate if scene == "clutter" else None)
+    assert abs(result.aor_left_deg - 28.0) < 1.5
+    assert abs(result.aor_right_deg - 24.0) < 1.5
+
+
+def test_grabcut_heap_without_plate_within_1_5_degrees():
+    sample = heap_image(left_deg=34.0, right_deg=30.0, material="mixture", seed=2)
+    photo = photo_like(sample, background="clutter", seed=32)
+    result = measure_aor(photo.image, kind="heap", background="grabcut")
+    assert abs(result.aor_left_deg - 34.0) < 1.5
+    assert abs(result.aor_right_deg - 30.0) < 1.5
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("scene", ["clutter", "green"])
+def test_photo_mixture_rsd_within_0_01(seed, scene):
+    sample = mixture_image(seed=seed)
+    photo = photo_like(sample, background=scene, seed=seed + 40, blur=0.7, jpeg_quality=90)
+    result = measure_rsd(photo.image, mm_per_px=1.0, plate=photo.plate if scene == "clutter" else None)
+    assert abs(result.rsd_pellet - sample.truth["rsd_pellet"]) < 0.01
+    assert abs(result.rsd_sinter - sample.truth["rsd_sinter"]) < 0.01
+    assert result.tiles_kept == sample.truth["tiles_kept"]
