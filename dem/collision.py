@@ -252,11 +252,10 @@ class PairList:
         self.builds += 1
         self.valid = True
 
-    def needs_rebuild(self, state, flags) -> None:
-        """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build."""
-        if self.model.n_spheres:
-            launch_chunked(_max_displacement_flag, self.model.n_spheres, [state.kin, self.x_ref, 0.5 * self.skin, flags],
-                           self.model.device)
+    def needs_rebuild(self, state, flags, cache) -> None:
+        """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build
+        (launched through ``cache``, a :class:`dem.launch.LaunchCache`)."""
+        cache.chunked(_max_displacement_flag, self.model.n_spheres, [state.kin, self.x_ref, 0.5 * self.skin, flags])
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

@@ -15,3 +15,39 @@ def launch_chunked(kernel, n: int, inputs: list, device):
     c = chunk_size(device)
     if n > 0:
         wp.launch(kernel, (n + c - 1) // c, inputs=inputs + [n, c], device=device)
+
+
+class LaunchCache:
+    """Replays recorded launches whose arguments are unchanged.
+
+    Packing the arguments of a launch costs Python time on every call; a step of
+    the engine issues the same few launches again and again with the same arrays,
+    so each launch is recorded once per distinct argument tuple (arrays and
+    structs compared by identity, scalars by value) and replayed afterwards.
+    """
+
+    def __init__(self, device):
+        self.device = device
+        self._cmds: dict = {}
+
+    @staticmethod
+    def _signature(inputs) -> tuple:
+        return tuple(a if isinstance(a, (int, float)) else id(a) for a in inputs)
+
+    def launch(self, kernel, dim, inputs: list):
+        key = (kernel.key, dim, self._signature(inputs))
+        hit = self._cmds.get(key)
+        if hit is None:
+            hit = (wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True), inputs)
+            self._cmds[key] = hit  # the inputs stay referenced so that their ids stay unique
+        hit[0].launch()
+
+    def clear(self):
+        """Forget all recordings (call when arrays were replaced, to free the old ones)."""
+        self._cmds.clear()
+
+    def chunked(self, kernel, n: int, inputs: list):
+        """As :func:`launch_chunked`, through the cache."""
+        c = chunk_size(self.device)
+        if n > 0:
+            self.launch(kernel, (n + c - 1) // c, inputs + [n, c])

@@ -15,7 +15,7 @@ import warp as wp
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
-from .launch import launch_chunked
+from .launch import LaunchCache
 from .precision import real, vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
@@ -113,6 +113,7 @@ class Solver:
         self._flags_init = wp.array([0, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
         self._rebuild = True
         self._forces_valid = False
+        self._cache = LaunchCache(dev)
 
     # ---------------------------------------------------------------- stages
     def update_walls(self, t: float):
@@ -150,15 +151,15 @@ class Solver:
         if m.n_spheres == 0:
             return
         p = self.pairs
-        launch_chunked(contacts.pair_forces, m.n_spheres,
+        self._cache.chunked(contacts.pair_forces, m.n_spheres,
                        [kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                        loads_state.loads], dev)
+                        loads_state.loads])
         if m.n_walls:
-            launch_chunked(contacts.wall_forces, self.n_near,
+            self._cache.chunked(contacts.wall_forces, self.n_near,
                            [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
                             self.dt, self.contact_options, loads_state.loads, self.near, self.wall_cand,
-                            self.wall_ncand], dev)
+                            self.wall_ncand])
 
     def step(self, state_in, state_out):
         """Advance ``state_in`` by ``self.dt`` into ``state_out``."""
@@ -166,6 +167,7 @@ class Solver:
         dev = m.device
         dt = self.dt
         if self._rebuild or not self.pairs.valid:
+            self._cache.clear()
             self.rebuild_lists(state_in, state_out)
             self._rebuild = False
             self._forces_valid = False
@@ -175,23 +177,23 @@ class Solver:
         if self.options.integrator == "euler":
             self.update_walls(state_in.time)
             self.compute_loads(state_in, state_in, state_out, state_in)
-            launch_chunked(integrate.advance_bodies, m.n_bodies,
-                           [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt, state_out.kin] + integ,
-                           dev)
+            self._cache.chunked(integrate.advance_bodies, m.n_bodies,
+                                [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt,
+                                 state_out.kin] + integ)
         else:
             if not self._forces_valid:
                 # loads of the initial configuration; the history written here is discarded
                 self.update_walls(state_in.time)
                 self.compute_loads(state_in, state_in, state_out, state_in)
-            launch_chunked(integrate.advance_bodies, m.n_bodies,
+            self._cache.chunked(integrate.advance_bodies, m.n_bodies,
                            [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
-                            state_out.kin] + integ, dev)
+                            state_out.kin] + integ)
             self.update_walls(state_in.time + dt)
             self.compute_loads(state_out, state_in, state_out, state_out)
-            launch_chunked(integrate.verlet_kick, m.n_bodies,
-                           [m.bodies, state_out.loads, self.gravity, dt, state_out.kin], dev)
+            self._cache.chunked(integrate.verlet_kick, m.n_bodies,
+                                [m.bodies, state_out.loads, self.gravity, dt, state_out.kin])
             self._forces_valid = True
-        self.pairs.needs_rebuild(state_out, self._flags)
+        self.pairs.needs_rebuild(state_out, self._flags, self._cache)
         state_out.time = state_in.time + dt
         state_out.step = state_in.step + 1
         flags = self._flags.numpy()
