@@ -62,7 +62,7 @@ def choose_method(image, *, plate=None):
     rgb = as_float(image)
     if np.mean(_green_dominance(rgb) > 0.4) >= 0.02:
         return "key"
-    log.warning("no plate and no green background: falling back to GrabCut, which is unreliable on cluttered scenes")
+    log.warning("no plate and no green background: falling back to GrabCut, unreliable on cluttered scenes")
     return "grabcut"
 
 
