@@ -1,0 +1,237 @@
+"""HDF5 snapshots: output for analysis and rendering, and exact restarts.
+
+Layout of a file written by :class:`SnapshotWriter` (SI units, float in the
+engine's precision, quaternions (x, y, z, w) rotating a body's principal frame
+into the world)::
+
+    /                       attrs: format="segcal-dem", version, precision, n_worlds,
+                                   n_bodies, n_spheres, gravity, dt, material_names
+    /model/                 static, written once
+        body_mass (B,)  body_inertia (B,3)  body_world (B,)  body_template (B,) (-1: free sphere)
+        body_sphere_start (B,)  body_sphere_count (B,)
+        sphere_radius (S,)  sphere_material (S,)  sphere_body (S,) (the clump id)  sphere_world (S,)
+        sphere_offset (S,3)  (centre in the body frame)
+    /snapshots/NNNNNNNN/    one group per snapshot, NNNNNNNN = step; attrs: time, step
+        body_x (B,3)  body_q (B,4)  body_v (B,3)  body_omega (B,3)  body_L (B,3)  body_active (B,)
+        sphere_x (S,3)  removed (W,)
+        restart/            everything else a restart needs to continue the same trajectory:
+            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr
+            pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
+            wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
+
+Examples
+--------
+>>> import tempfile, os
+>>> from dem.builder import ModelBuilder
+>>> from dem.materials import Material, Interaction
+>>> from dem.simulation import Simulation
+>>> b = ModelBuilder()
+>>> m = b.add_material(Material("glass", 2500.0, 2e10, 0.25))
+>>> b.set_interaction(m, m, Interaction(0.3, 0.0, 0.9))
+>>> _ = b.add_sphere(b.add_world(), (0.0, 0.0, 1.0), 0.01, m)
+>>> sim = Simulation(*b.finalize("cpu"))
+>>> path = os.path.join(tempfile.mkdtemp(), "out.h5")
+>>> with SnapshotWriter(path, sim) as out:
+...     sim.advance(5)
+...     out.write()
+>>> list_snapshots(path)
+[5]
+"""
+
+import logging
+
+import h5py
+import numpy as np
+import warp as wp
+
+from .precision import PRECISION
+
+log = logging.getLogger(__name__)
+
+FORMAT = "segcal-dem"
+VERSION = 1
+_STATIC = ("body_mass", "body_inertia", "body_world", "body_template", "body_sphere_start", "body_sphere_count",
+           "sphere_radius", "sphere_material", "sphere_body", "sphere_world", "sphere_offset")
+
+
+class SnapshotWriter:
+    """Appends snapshots of a :class:`~dem.simulation.Simulation` to an HDF5 file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The file; created (or truncated) on open.
+    sim : dem.simulation.Simulation
+    restart : bool
+        Also store the restart data (contact history, neighbour lists) in every snapshot.
+    """
+
+    def __init__(self, path, sim, *, restart: bool = True):
+        self.sim = sim
+        self.restart = restart
+        self.path = str(path)
+        m = sim.model
+        self._f = h5py.File(self.path, "w")
+        a = self._f.attrs
+        a["format"] = FORMAT
+        a["version"] = VERSION
+        a["precision"] = PRECISION
+        a["n_worlds"] = m.n_worlds
+        a["n_bodies"] = m.n_bodies
+        a["n_spheres"] = m.n_spheres
+        a["gravity"] = np.asarray(m.gravity)
+        a["dt"] = sim.dt
+        a["material_names"] = [mat.name for mat in m.materials]
+        g = self._f.create_group("model")
+        for name in _STATIC:
+            g.create_dataset(name, data=m.host[name])
+        self._f.create_group("snapshots")
+
+    def write(self) -> str:
+        """Write the simulation's current state; returns the group name."""
+        st = self.sim.state
+        name = f"{st.step:08d}"
+        snaps = self._f["snapshots"]
+        if name in snaps:
+            del snaps[name]
+        g = snaps.create_group(name)
+        g.attrs["time"] = st.time
+        g.attrs["step"] = st.step
+        k = st.kin
+        for key, arr in (("body_x", k.body_x), ("body_q", k.body_q), ("body_v", k.body_v), ("body_omega", k.body_w),
+                         ("body_L", k.body_L), ("body_active", k.body_active), ("sphere_x", k.sphere_x),
+                         ("removed", st.removed)):
+            g.create_dataset(key, data=arr.numpy())
+        if self.restart:
+            self._write_restart(g.create_group("restart"))
+        self._f.flush()
+        return name
+
+    def _write_restart(self, r):
+        st = self.sim.state
+        sv = self.sim.solver
+        p = sv.pairs
+        data = {
+            "loads_f": st.loads.f, "loads_t": st.loads.t,
+            "wall_count": st.wall_hist.count, "wall_id": st.wall_hist.wall, "wall_sub": st.wall_hist.sub,
+            "wall_xi": st.wall_hist.xi, "wall_mr": st.wall_hist.mr,
+            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_nbr": p.nbr, "pair_x_ref": p.x_ref,
+            "pair_xi": st.pair_xi, "pair_mr": st.pair_mr,
+            "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
+        }
+        for key, arr in data.items():
+            r.create_dataset(key, data=arr.numpy(), compression="gzip", compression_opts=1)
+        r.attrs["pairs_valid"] = p.valid
+        r.attrs["rebuild_pending"] = sv._rebuild
+        r.attrs["forces_valid"] = sv._forces_valid
+        r.attrs["n_pairs"] = p.total
+        r.attrs["n_near"] = sv.n_near
+        r.attrs["pair_builds"] = p.builds
+
+    def close(self):
+        if self._f:
+            self._f.close()
+            self._f = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _open(path):
+    try:
+        f = h5py.File(str(path), "r")
+    except OSError as e:
+        raise ValueError(f"cannot open snapshot file {path}: {e}") from None
+    if f.attrs.get("format") != FORMAT:
+        f.close()
+        raise ValueError(f"{path} is not a segcal DEM snapshot file (attribute format != '{FORMAT}')")
+    return f
+
+
+def list_snapshots(path) -> list[int]:
+    """Steps of the snapshots stored in ``path``, ascending."""
+    with _open(path) as f:
+        return sorted(int(k) for k in f["snapshots"].keys())
+
+
+def _pick(f, path, step):
+    steps = sorted(int(k) for k in f["snapshots"].keys())
+    if not steps:
+        raise ValueError(f"{path} holds no snapshot")
+    if step is None or step == -1:
+        step = steps[-1]
+    if step not in steps:
+        raise ValueError(f"{path} has no snapshot at step {step}; available steps: {steps[:5]}{'...' if len(steps) > 5 else ''}")
+    return f["snapshots"][f"{step:08d}"]
+
+
+def read_snapshot(path, step: int | None = None) -> dict:
+    """Arrays of one snapshot (default: the last) together with the static model data."""
+    with _open(path) as f:
+        g = _pick(f, path, step)
+        out = {k: f["model"][k][()] for k in f["model"]}
+        out.update({k: g[k][()] for k in g if k != "restart"})
+        out["time"] = float(g.attrs["time"])
+        out["step"] = int(g.attrs["step"])
+        out["material_names"] = [str(s) for s in f.attrs["material_names"]]
+        return out
+
+
+def restore(sim, path, step: int | None = None):
+    """Load a snapshot (default: the last) into ``sim`` so that it continues the run.
+
+    The simulation must be built from the same description as the one that wrote the
+    file (checked on the particle counts and static arrays)."""
+    m = sim.model
+    with _open(path) as f:
+        if f.attrs["precision"] != PRECISION:
+            raise ValueError(f"{path} was written with precision {f.attrs['precision']}; this engine runs {PRECISION}")
+        for key, have in (("n_bodies", m.n_bodies), ("n_spheres", m.n_spheres), ("n_worlds", m.n_worlds)):
+            if int(f.attrs[key]) != have:
+                raise ValueError(f"{path} has {key} = {int(f.attrs[key])}, the model has {have}: not the same scene")
+        for key in ("sphere_radius", "body_mass"):
+            if not np.array_equal(f["model"][key][()], m.host[key]):
+                raise ValueError(f"{path}: {key} differs from the model's: not the same scene")
+        g = _pick(f, path, step)
+        if "restart" not in g:
+            raise ValueError(f"{path}: snapshot {g.name} has no restart data (written with restart=False)")
+        st = sim.state
+        k = st.kin
+        dev = m.device
+
+        def put(dst, src):
+            dst.assign(wp.array(src[()], dtype=dst.dtype, device=dev))
+
+        for key, arr in (("body_x", k.body_x), ("body_q", k.body_q), ("body_v", k.body_v), ("body_omega", k.body_w),
+                         ("body_L", k.body_L), ("body_active", k.body_active), ("sphere_x", k.sphere_x),
+                         ("removed", st.removed)):
+            put(arr, g[key])
+        r = g["restart"]
+        for key, arr in (("loads_f", st.loads.f), ("loads_t", st.loads.t), ("wall_count", st.wall_hist.count),
+                         ("wall_id", st.wall_hist.wall), ("wall_sub", st.wall_hist.sub), ("wall_xi", st.wall_hist.xi),
+                         ("wall_mr", st.wall_hist.mr)):
+            put(arr, r[key])
+        sv = sim.solver
+        p = sv.pairs
+        put(p.offsets, r["pair_offsets"])
+        put(p.counts, r["pair_counts"])
+        put(p.x_ref, r["pair_x_ref"])
+        p.nbr = wp.array(r["pair_nbr"][()], dtype=wp.int32, device=dev)
+        st.pair_xi = wp.array(r["pair_xi"][()], dtype=st.pair_xi.dtype, device=dev)
+        st.pair_mr = wp.array(r["pair_mr"][()], dtype=st.pair_mr.dtype, device=dev)
+        p.total = int(r.attrs["n_pairs"])
+        p.valid = bool(r.attrs["pairs_valid"])
+        p.builds = int(r.attrs["pair_builds"])
+        put(sv.wall_cand, r["wall_cand"])
+        put(sv.wall_ncand, r["wall_ncand"])
+        put(sv.near, r["near"])
+        sv.n_near = int(r.attrs["n_near"])
+        sv._rebuild = bool(r.attrs["rebuild_pending"])
+        sv._forces_valid = bool(r.attrs["forces_valid"])
+        sv._cache.clear()
+        st.time = float(g.attrs["time"])
+        st.step = int(g.attrs["step"])
+        log.info("restored %s at step %d (t = %g s)", path, st.step, st.time)
