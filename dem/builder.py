@@ -127,6 +127,7 @@ class ModelBuilder:
         self._b_inertia: list[np.ndarray] = []
         self._b_nsph: list[np.ndarray] = []
         self._b_template: list[np.ndarray] = []
+        self._b_active: list[np.ndarray] = []
         # spheres (flattened per body, in body order)
         self._s_offset: list[np.ndarray] = []
         self._s_radius: list[np.ndarray] = []
@@ -220,7 +221,8 @@ class ModelBuilder:
         return self._n_bodies
 
     # ---------------------------------------------------------------- particles
-    def add_spheres(self, world: int, positions, radii, material: int, velocities=None, omegas=None) -> np.ndarray:
+    def add_spheres(self, world: int, positions, radii, material: int, velocities=None, omegas=None,
+                    active: bool = True) -> np.ndarray:
         """Add free spheres; returns their body ids.
 
         Parameters
@@ -229,6 +231,9 @@ class ModelBuilder:
         radii : float or (n,) float, m, > 0
         material : int
         velocities, omegas : (n, 3) float, optional (m/s, rad/s)
+        active : bool
+            False: the spheres wait, outside the simulation, until
+            :meth:`dem.simulation.Simulation.activate` inserts them (pouring).
         """
         world = self._check_world(world)
         material = self._check_material(material)
@@ -242,7 +247,7 @@ class ModelBuilder:
         mass = rho * 4.0 / 3.0 * np.pi * r**3
         inertia = np.repeat((0.4 * mass * r**2)[:, None], 3, axis=1)
         self._append_bodies(world, pos, np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), velocities, omegas, mass, inertia,
-                            np.ones(n, int), np.full(n, -1))
+                            np.ones(n, int), np.full(n, -1), active)
         self._s_offset.append(np.zeros((n, 3)))
         self._s_radius.append(r)
         self._s_material.append(np.full(n, material))
@@ -257,11 +262,12 @@ class ModelBuilder:
         return int(self.add_spheres(world, [position], [radius], material, [velocity], [omega])[0])
 
     def add_clumps(self, world: int, template: int, positions, scales, material: int, orientations=None,
-                   velocities=None, omegas=None) -> np.ndarray:
+                   velocities=None, omegas=None, active: bool = True) -> np.ndarray:
         """Add rigid clumps of ``template`` scaled by ``scales``; returns their body ids.
 
         ``positions`` are the clumps' centres of mass; ``orientations`` (n, 4) unit
-        quaternions (x, y, z, w) rotate the template's input frame into the world.
+        quaternions (x, y, z, w) rotate the template's input frame into the world;
+        ``active=False`` as in :meth:`add_spheres`.
         """
         world = self._check_world(world)
         material = self._check_material(material)
@@ -290,7 +296,8 @@ class ModelBuilder:
         mass = rho * tpl.volume * s**3
         inertia = rho * tpl.inertia_unit[None, :] * s[:, None] ** 5
         k = len(tpl.radii)
-        self._append_bodies(world, pos, q_body, velocities, omegas, mass, inertia, np.full(n, k), np.full(n, int(template)))
+        self._append_bodies(world, pos, q_body, velocities, omegas, mass, inertia, np.full(n, k), np.full(n, int(template)),
+                            active)
         self._s_offset.append((tpl.offsets[None, :, :] * s[:, None, None]).reshape(-1, 3))
         self._s_radius.append((tpl.radii[None, :] * s[:, None]).reshape(-1))
         self._s_material.append(np.full(n * k, material))
@@ -309,8 +316,9 @@ class ModelBuilder:
                 if a.shape != (n, 3) or not np.all(np.isfinite(a)):
                     raise ValueError(f"{name} has shape {a.shape} or non-finite values; ({n}, 3) finite values are required")
 
-    def _append_bodies(self, world, pos, quats, vel, omega, mass, inertia, nsph, template):
+    def _append_bodies(self, world, pos, quats, vel, omega, mass, inertia, nsph, template, active):
         n = pos.shape[0]
+        self._b_active.append(np.full(n, 1 if active else 0))
         self._b_world.append(np.full(n, world))
         self._b_pos.append(pos)
         self._b_quat.append(np.asarray(quats, float))
@@ -411,6 +419,7 @@ class ModelBuilder:
             body_sphere_count=nsph,
             body_sphere_start=(np.cumsum(nsph) - nsph).astype(np.int32),
             body_template=cat(self._b_template, (0,), np.int32),
+            body_active=cat(self._b_active, (0,), np.int32),
             sphere_offset=cat(self._s_offset, (0, 3)),
             sphere_radius=cat(self._s_radius, (0,)),
             sphere_material=cat(self._s_material, (0,), np.int32),

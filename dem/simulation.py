@@ -40,6 +40,18 @@ class Simulation:
     def time(self) -> float:
         return self.state.time
 
+    def activate(self, body_ids, positions, velocities=None, orientations=None):
+        """Insert bodies built with ``active=False`` (see :func:`dem.insertion.activate`)."""
+        from .insertion import activate
+
+        activate(self, body_ids, positions, velocities, orientations)
+
+    def deactivate(self, body_ids):
+        """Take bodies out of the simulation (see :func:`dem.insertion.deactivate`)."""
+        from .insertion import deactivate
+
+        deactivate(self, body_ids)
+
     def advance(self, steps: int, callback=None):
         """Advance ``steps`` steps; ``callback(state)`` after each step if given."""
         for _ in range(int(steps)):

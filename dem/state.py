@@ -68,7 +68,7 @@ class State:
         st.kin.body_v.assign(wp.array(h["body_v"], dtype=vec3, device=dev))
         st.kin.body_w.assign(wp.array(w, dtype=vec3, device=dev))
         st.kin.body_L.assign(wp.array(L, dtype=vec3, device=dev))
-        st.kin.body_active.fill_(1)
+        st.kin.body_active.assign(wp.array(h["body_active"], dtype=wp.int32, device=dev))
         if model.n_spheres:
             sb = h["sphere_body"]
             xs = h["body_x"][sb] + np.einsum("nij,nj->ni", R[sb], h["sphere_offset"])
