@@ -6,6 +6,12 @@ towards particle i; ``delta > 0`` is the overlap; ``v_rel`` is the velocity of i
 relative to j at the contact point; ``w_rel = omega_i - omega_j``. Every returned
 force and torque acts on i; j receives the opposite.
 
+Coulomb limit: by default the total tangential force (spring + damping) is tested
+against mu_s |F_n|, so that the friction force never exceeds Coulomb's bound
+(LIGGGHTS does the same); ``coulomb_spring_only`` tests the spring force alone, as
+the design document's literal wording. When the limit is reached the spring is
+rescaled to carry mu_s |F_n| along the tested force and no damping acts that step.
+
 Damping always opposes the relative motion: with beta = ln(e)/sqrt(ln(e)^2 + pi^2)
 (beta <= 0) the normal damping force on i is +2 sqrt(5/6) beta sqrt(S_n m*) v_n, which
 is the design document's formula with v_n taken as the approach speed.
@@ -23,6 +29,7 @@ class ContactOptions:
     """Switches of the contact model (see ``SolverOptions`` for the Python side)."""
 
     clip_attractive: int  # 1: F_n >= 0
+    coulomb_spring_only: int  # 1: test only the spring force against mu |F_n| (0: spring + damping)
     eta_r: real  # rolling viscous damping ratio
     f_r: real  # factor on the rolling damping torque at the cap
     kr_factor: real  # k_r = kr_factor * k_n * mu_r^2 * R*^2 (2.25 in type C)
@@ -70,15 +77,16 @@ def hertz_mindlin(
     xi = tangent_part(xi_old + v_t * dt, n)
     s_t = real(8.0) * g_star * sq
     f_spring = -s_t * xi
-    f_spring_len = wp.length(f_spring)
+    ft = f_spring + real(2.0) * SQRT_5_6 * beta * wp.sqrt(s_t * m_star) * v_t
     f_cap = mu_s * fn_abs
-    ft = vec3(real(0.0), real(0.0), real(0.0))
-    if f_spring_len > f_cap:
-        if f_spring_len > real(0.0):
-            xi = xi * (f_cap / f_spring_len)
-            ft = f_spring * (f_cap / f_spring_len)
-    else:
-        ft = f_spring + real(2.0) * SQRT_5_6 * beta * wp.sqrt(s_t * m_star) * v_t
+    f_test = ft
+    if opt.coulomb_spring_only != 0:
+        f_test = f_spring
+    f_test_len = wp.length(f_test)
+    if f_test_len > f_cap:
+        # sliding: the spring alone carries mu |F_n| along the tested force (no damping this step)
+        ft = f_test * (f_cap / f_test_len)
+        xi = -ft / s_t
 
     # rolling friction type C (elastic-plastic spring-dashpot)
     mr = vec3(real(0.0), real(0.0), real(0.0))

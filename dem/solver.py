@@ -43,6 +43,9 @@ class SolverOptions:
     clip_attractive : bool
         Clip the total normal force at zero (default False: attraction allowed at
         the end of a contact, so that the rebound speed ratio equals e).
+    coulomb_spring_only : bool
+        Test only the tangential spring force against mu_s |F_n| (default False:
+        spring + damping, so that |F_t| <= mu_s |F_n| always).
     eta_r, f_r, kr_factor : float
         Rolling friction type C: viscous damping ratio (0.3), damping factor at the
         cap (0), stiffness prefactor (2.25).
@@ -56,6 +59,7 @@ class SolverOptions:
     force_dt: bool = False
     integrator: str = "euler"
     clip_attractive: bool = False
+    coulomb_spring_only: bool = False
     eta_r: float = 0.3
     f_r: float = 0.0
     kr_factor: float = 2.25
@@ -97,6 +101,7 @@ class Solver:
         self.pairs = PairList(model, skin, opt.cell_size)
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
+        co.coulomb_spring_only = 1 if opt.coulomb_spring_only else 0
         co.eta_r = opt.eta_r
         co.f_r = opt.f_r
         co.kr_factor = opt.kr_factor
