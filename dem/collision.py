@@ -16,6 +16,8 @@ by matching partners.
 import numpy as np
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 
 from .layout import Kinematics, Spheres
 from .launch import launch_chunked

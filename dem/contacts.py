@@ -7,6 +7,8 @@ about the body's centre of mass), so that clump members act on their clump.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 from .contact_laws import ContactOptions, hertz_mindlin
 from .layout import Bodies, Kinematics, Loads, PairParams, Spheres, WallHistory, Walls
 from .precision import real, vec3

@@ -3,6 +3,8 @@
 import numpy as np
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 from .layout import Kinematics, Spheres
 from .precision import real, vec3
 

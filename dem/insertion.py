@@ -8,6 +8,8 @@ out (they no longer interact and are not integrated).
 import numpy as np
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 from .layout import Bodies, Kinematics, Spheres
 from .precision import quat, real, vec3
 

@@ -10,6 +10,8 @@ world's domain and records the first non-finite body.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 from .layout import Bodies, Kinematics, Loads, Spheres
 from .precision import quat, real, vec3
 

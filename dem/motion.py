@@ -56,7 +56,7 @@ class Motion:
 
     >>> door = Motion(translation=[(0.5, (0, 0, 0.2)), (1.5, (0, 0, 0))])
     >>> d, R, v, w = door.pose(1.0)
-    >>> [round(c, 6) for c in d]
+    >>> [round(float(c), 6) for c in d]
     [0.0, 0.0, 0.1]
     """
 

@@ -10,6 +10,12 @@ import os
 import numpy as np
 import warp as wp
 
+# Warp's start-up and module-load messages are noise for users of the engine;
+# SEGCAL_WARP_VERBOSE=1 shows them.
+if os.environ.get("SEGCAL_WARP_VERBOSE", "0") != "1":
+    wp.config.quiet = True
+    wp.config.log_level = wp.LOG_WARNING
+
 _ALLOWED = ("float32", "float64")
 PRECISION = os.environ.get("SEGCAL_DEM_PRECISION", "float64")
 if PRECISION not in _ALLOWED:

@@ -33,7 +33,7 @@ Examples
 >>> path = os.path.join(tempfile.mkdtemp(), "out.h5")
 >>> with SnapshotWriter(path, sim) as out:
 ...     sim.advance(5)
-...     out.write()
+...     _ = out.write()
 >>> list_snapshots(path)
 [5]
 """

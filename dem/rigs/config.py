@@ -154,8 +154,8 @@ def load_materials(path=ASSETS / "materials.toml") -> MaterialSet:
             if set(s) - {"lower_mm", "upper_mm", "mass_fraction", "assumed"}:
                 raise ConfigError(f"{where}.sieve: unknown keys {sorted(set(s) - {'lower_mm', 'upper_mm', 'mass_fraction', 'assumed'})}")
             try:
-                sieve = SieveClasses(tuple(1e-3 * _pos(f"{where}.sieve.lower_mm", v) for v in s["lower_mm"]),
-                                     tuple(1e-3 * _pos(f"{where}.sieve.upper_mm", v) for v in s["upper_mm"]),
+                sieve = SieveClasses(tuple(_pos(f"{where}.sieve.lower_mm", v) / 1000.0 for v in s["lower_mm"]),
+                                     tuple(_pos(f"{where}.sieve.upper_mm", v) / 1000.0 for v in s["upper_mm"]),
                                      tuple(s["mass_fraction"]))
             except KeyError as e:
                 raise ConfigError(f"{where}.sieve: missing key {e}") from None
@@ -193,7 +193,7 @@ def _check_assumed(where, table):
 
 
 # ------------------------------------------------------------------ rigs
-_SUFFIX = (("_kg_per_s", 1.0), ("_m_per_s", 1.0), ("_mm", 1e-3), ("_deg", math.pi / 180.0), ("_s", 1.0))
+_SUFFIX = (("_kg_per_s", 1.0), ("_m_per_s", 1.0), ("_mm", 1000.0), ("_deg", 180.0 / math.pi), ("_s", 1.0))  # divisors
 
 
 def _si_table(where, table: dict, cls):
@@ -211,7 +211,7 @@ def _si_table(where, table: dict, cls):
         if name not in names:
             allowed = sorted(k for k in _file_keys(cls))
             raise ConfigError(f"{where}: unknown key {key!r}; allowed: {allowed}")
-        out[name] = v * factor if factor is not None and not isinstance(v, (list, str, bool)) else v
+        out[name] = v / factor if factor is not None and not isinstance(v, (list, str, bool)) else v
     return out
 
 
