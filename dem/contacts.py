@@ -107,6 +107,21 @@ def pair_forces(
             wp.atomic_add(loads.t, bi, t_sum)
 
 
+@wp.func
+def _schedule_weights(times: wp.array(dtype=real), s0: int, n: int, s: int, t: real):
+    """For entry s of a piecewise-constant schedule (entries s0 .. s0+n-1, sorted by
+    start time): the time spent in it up to t, and 1.0 if it is the active entry at t."""
+    t0 = times[s]
+    t1 = t + real(1.0)
+    if s + 1 < s0 + n:
+        t1 = times[s + 1]
+    span = wp.max(wp.min(t, t1) - t0, real(0.0))
+    active = real(0.0)
+    if t0 <= t and t < t1:
+        active = real(1.0)
+    return span, active
+
+
 @wp.kernel
 def wall_poses(wa: Walls, t: real):
     """Displacement, rotation, velocity and angular velocity of every wall at time t."""
@@ -116,29 +131,17 @@ def wall_poses(wa: Walls, t: real):
     s0 = wa.tr_start[k]
     n = wa.tr_count[k]
     for s in range(s0, s0 + n):
-        t0 = wa.tr_t[s]
-        t1 = t + real(1.0)
-        if s + 1 < s0 + n:
-            t1 = wa.tr_t[s + 1]
-        span = wp.min(t, t1) - t0
-        if span > real(0.0):
-            d += wa.tr_v[s] * span
-        if t0 <= t and t < t1:
-            v = wa.tr_v[s]
+        span, active = _schedule_weights(wa.tr_t, s0, n, s, t)
+        d += wa.tr_v[s] * span
+        v += wa.tr_v[s] * active
     angle = real(0.0)
     om = real(0.0)
     s0 = wa.rot_start[k]
     n = wa.rot_count[k]
     for s in range(s0, s0 + n):
-        t0 = wa.rot_t[s]
-        t1 = t + real(1.0)
-        if s + 1 < s0 + n:
-            t1 = wa.rot_t[s + 1]
-        span = wp.min(t, t1) - t0
-        if span > real(0.0):
-            angle += wa.rot_w[s] * span
-        if t0 <= t and t < t1:
-            om = wa.rot_w[s]
+        span, active = _schedule_weights(wa.rot_t, s0, n, s, t)
+        angle += wa.rot_w[s] * span
+        om += wa.rot_w[s] * active
     ax = wa.axis[k]
     wa.disp[k] = d
     wa.rot[k] = wp.quat_from_axis_angle(ax, angle)
