@@ -55,6 +55,18 @@ def _hash_spheres(kin: Kinematics, sp: Spheres, inv_h: real, mask: wp.int32, key
 
 
 @wp.kernel
+def _gather_sorted(kin: Kinematics, sp: Spheres, sorted_idx: wp.array(dtype=wp.int32), sorted_x: wp.array(dtype=vec3),
+                   sorted_r: wp.array(dtype=real), sorted_w: wp.array(dtype=wp.int32), sorted_b: wp.array(dtype=wp.int32)):
+    """Copies of the data the search reads for candidates, in cell order (contiguous reads)."""
+    k = wp.tid()
+    i = sorted_idx[k]
+    sorted_x[k] = kin.sphere_x[i]
+    sorted_r[k] = sp.radius[i]
+    sorted_w[k] = sp.world[i]
+    sorted_b[k] = sp.body[i]
+
+
+@wp.kernel
 def _cell_ranges(keys: wp.array(dtype=wp.int32), n: wp.int32, cell_start: wp.array(dtype=wp.int32),
                  cell_end: wp.array(dtype=wp.int32)):
     k = wp.tid()
@@ -63,82 +75,6 @@ def _cell_ranges(keys: wp.array(dtype=wp.int32), n: wp.int32, cell_start: wp.arr
         cell_start[key] = k
     if k == n - 1 or keys[k + 1] != key:
         cell_end[key] = k + 1
-
-
-@wp.func
-def _search_one(
-    i: int,
-    kin: Kinematics,
-    sp: Spheres,
-    inv_h: real,
-    skin: real,
-    mask: wp.int32,
-    cell_start: wp.array(dtype=wp.int32),
-    cell_end: wp.array(dtype=wp.int32),
-    sorted_idx: wp.array(dtype=wp.int32),
-    fill: wp.int32,
-    counts: wp.array(dtype=wp.int32),
-    offsets: wp.array(dtype=wp.int32),
-    nbr: wp.array(dtype=wp.int32),
-    old_offsets: wp.array(dtype=wp.int32),
-    old_counts: wp.array(dtype=wp.int32),
-    old_nbr: wp.array(dtype=wp.int32),
-    old_xi: wp.array(dtype=vec3),
-    old_mr: wp.array(dtype=vec3),
-    new_xi: wp.array(dtype=vec3),
-    new_mr: wp.array(dtype=vec3),
-):
-    bi = sp.body[i]
-    if kin.body_active[bi] == 0:
-        if fill == 0:
-            counts[i] = 0
-        return
-    xi = kin.sphere_x[i]
-    ri = sp.radius[i]
-    wi = sp.world[i]
-    reach = real(2.0) * ri + skin
-    r3 = vec3(reach, reach, reach)
-    lx, ly, lz = cell_of(xi - r3, inv_h)
-    hx, hy, hz = cell_of(xi + r3, inv_h)
-    base = wp.int32(0)
-    if fill != 0:
-        base = offsets[i]
-    n = wp.int32(0)
-    for cz in range(lz, hz + 1):
-        for cy in range(ly, hy + 1):
-            for cx in range(lx, hx + 1):
-                key = cell_hash(wi, cx, cy, cz, mask)
-                for k in range(cell_start[key], cell_end[key]):
-                    j = sorted_idx[k]
-                    if j == i or sp.world[j] != wi:
-                        continue
-                    rj = sp.radius[j]
-                    if rj > ri or (rj == ri and j < i):
-                        continue
-                    bj = sp.body[j]
-                    if bj == bi or kin.body_active[bj] == 0:
-                        continue
-                    xj = kin.sphere_x[j]
-                    jx, jy, jz = cell_of(xj, inv_h)
-                    if jx != cx or jy != cy or jz != cz:
-                        continue  # another cell with the same hash
-                    if wp.length(xi - xj) >= ri + rj + skin:
-                        continue
-                    if fill != 0:
-                        slot = base + n
-                        nbr[slot] = j
-                        h_xi = vec3(real(0.0), real(0.0), real(0.0))
-                        h_mr = vec3(real(0.0), real(0.0), real(0.0))
-                        o0 = old_offsets[i]
-                        for m in range(o0, o0 + old_counts[i]):
-                            if old_nbr[m] == j:
-                                h_xi = old_xi[m]
-                                h_mr = old_mr[m]
-                        new_xi[slot] = h_xi
-                        new_mr[slot] = h_mr
-                    n += 1
-    if fill == 0:
-        counts[i] = n
 
 
 @wp.kernel
@@ -151,6 +87,10 @@ def _search(
     cell_start: wp.array(dtype=wp.int32),
     cell_end: wp.array(dtype=wp.int32),
     sorted_idx: wp.array(dtype=wp.int32),
+    sorted_x: wp.array(dtype=vec3),
+    sorted_r: wp.array(dtype=real),
+    sorted_w: wp.array(dtype=wp.int32),
+    sorted_b: wp.array(dtype=wp.int32),
     fill: wp.int32,
     counts: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
@@ -165,10 +105,56 @@ def _search(
     n_spheres: int,
     chunk: int,
 ):
+    """Count (fill = 0) or list (fill = 1) the partners of owner spheres tid*chunk ...;
+    when listing, carry each pair's history over from the old list."""
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
-        _search_one(i, kin, sp, inv_h, skin, mask, cell_start, cell_end, sorted_idx, fill, counts, offsets, nbr,
-                    old_offsets, old_counts, old_nbr, old_xi, old_mr, new_xi, new_mr)
+        bi = sp.body[i]
+        if kin.body_active[bi] == 0:
+            if fill == 0:
+                counts[i] = 0
+            continue
+        xi = kin.sphere_x[i]
+        ri = sp.radius[i]
+        wi = sp.world[i]
+        reach = real(2.0) * ri + skin
+        r3 = vec3(reach, reach, reach)
+        lx, ly, lz = cell_of(xi - r3, inv_h)
+        hx, hy, hz = cell_of(xi + r3, inv_h)
+        base = wp.int32(0)
+        if fill != 0:
+            base = offsets[i]
+        n = wp.int32(0)
+        for cz in range(lz, hz + 1):
+            for cy in range(ly, hy + 1):
+                for cx in range(lx, hx + 1):
+                    key = cell_hash(wi, cx, cy, cz, mask)
+                    for k in range(cell_start[key], cell_end[key]):
+                        j = sorted_idx[k]
+                        rj = sorted_r[k]
+                        if rj > ri or (rj == ri and j <= i) or sorted_w[k] != wi or sorted_b[k] == bi:
+                            continue
+                        xj = sorted_x[k]
+                        jx, jy, jz = cell_of(xj, inv_h)
+                        if jx != cx or jy != cy or jz != cz:
+                            continue  # another cell with the same hash
+                        if wp.length(xi - xj) >= ri + rj + skin:
+                            continue
+                        if fill != 0:
+                            slot = base + n
+                            nbr[slot] = j
+                            h_xi = vec3(real(0.0), real(0.0), real(0.0))
+                            h_mr = vec3(real(0.0), real(0.0), real(0.0))
+                            o0 = old_offsets[i]
+                            for m in range(o0, o0 + old_counts[i]):
+                                if old_nbr[m] == j:
+                                    h_xi = old_xi[m]
+                                    h_mr = old_mr[m]
+                            new_xi[slot] = h_xi
+                            new_mr[slot] = h_mr
+                        n += 1
+        if fill == 0:
+            counts[i] = n
 
 
 @wp.kernel
@@ -209,6 +195,10 @@ class PairList:
         self.keys = wp.zeros(2 * max(ns, 1), dtype=wp.int32, device=dev)
         self.values = wp.zeros(2 * max(ns, 1), dtype=wp.int32, device=dev)
         self.x_ref = wp.zeros(ns, dtype=vec3, device=dev)
+        self._sorted_x = wp.zeros(ns, dtype=vec3, device=dev)
+        self._sorted_r = wp.zeros(ns, dtype=real, device=dev)
+        self._sorted_w = wp.zeros(ns, dtype=wp.int32, device=dev)
+        self._sorted_b = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.offsets = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.counts = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.nbr = wp.zeros(0, dtype=wp.int32, device=dev)
@@ -233,13 +223,15 @@ class PairList:
         self.cell_start.zero_()
         self.cell_end.zero_()
         wp.launch(_cell_ranges, ns, inputs=[self.keys, ns, self.cell_start, self.cell_end], device=dev)
+        sorted_data = [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]
+        wp.launch(_gather_sorted, ns, inputs=[state.kin, m.spheres, self.values] + sorted_data, device=dev)
         # keep the old list for the history transfer
         self._old_offsets, self.offsets = self.offsets, self._old_offsets
         self._old_counts, self.counts = self.counts, self._old_counts
         old_nbr = self.nbr
         if not self.valid:
             self._old_counts.zero_()
-        args = [state.kin, m.spheres, inv_h, self.skin, self.mask, self.cell_start, self.cell_end, self.values]
+        args = [state.kin, m.spheres, inv_h, self.skin, self.mask, self.cell_start, self.cell_end, self.values] + sorted_data
         hist = [self._old_offsets, self._old_counts, old_nbr, state.pair_xi, state.pair_mr]
         launch_chunked(_search, ns, args + [0, self.counts, self.offsets, old_nbr] + hist + [state.pair_xi, state.pair_mr], dev)
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
