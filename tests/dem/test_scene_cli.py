@@ -188,11 +188,16 @@ def test_dem_run_writes_snapshots_and_vtk(device, tmp_path):
     last = read_snapshot(h5)
     assert last["time"] == pytest.approx(0.01, rel=1e-12)
     assert int(last["body_active"].sum()) == 20
+    assert "1000 steps" in res.output
+    try:
+        import pyvista  # noqa: F401  (optional: without it the CLI skips the export with a note)
+    except ImportError:
+        assert "vtk export skipped" in res.output
+        return
     vtk = out / "vtk"
     assert sorted(p.name for p in vtk.glob("spheres_*.vtp")) == [f"spheres_{s:08d}.vtp" for s in range(0, 1001, 200)]
     assert len(list(vtk.glob("walls_*.vtp"))) == 6
     assert (vtk / "spheres.pvd").read_text().count("<DataSet") == 6
-    assert "1000 steps" in res.output
 
 
 def test_dem_run_bad_scene_exits_with_a_message(device, tmp_path):
