@@ -27,7 +27,10 @@ impulse is mu * integral |F_n| dt > mu J_n (by 6.7 % for e = 0.5, 0.008 % for
 e = 0.98, 0 for e = 1). Rigid-body theory assumes F_n >= 0; the cases with e = 0.5
 (6, 7, 8) therefore run with clip_attractive=True, where F_n >= 0 holds and the
 rebound ratio is the clipped one (0.550 for e = 0.5, contact-model.md), and a
-separate test checks the default mode against the integral of |F_n|.
+separate test checks the default mode against the integral of |F_n|. Gross sliding
+needs the Coulomb cap on the total tangential force (spring + damping), the engine's
+default; with coulomb_spring_only=True the damping exceeds the cap early in a contact
+and adds 7-9 % friction impulse for e = 0.5 (a test documents that option).
 """
 
 import math
@@ -520,3 +523,138 @@ def test_case8_unequal_spheres_conserve_momentum_and_angular_momentum(device):
     drift = np.abs(l1[:, :, 2] - l0[:, :, 2])
     print("case 8: per-sphere angular momentum drift about P / transferred:", (drift[:, 0] / transferred).round(6).tolist())
     assert np.all(drift < 2e-3 * transferred[:, None]), (drift, transferred)
+
+
+# ---------------------------------------------------------------------------- cases 6-8 (gross sliding, e = 0.5)
+def _case6(device, omegas, clip, record=None, spring_only=False):
+    """Al-alloy sphere R = 0.1 m onto a rigid plane, v_n = 0.2 m/s, no tangential
+    velocity, spin omega_0 e_y per world; mu = 0.4, e = 0.5."""
+    R, vn = 0.1, CASE678_V
+    m = sphere_mass(AL_ALLOY, R)
+    tc, _, _ = hertz(m, R, e_star(AL_ALLOY), vn)
+    dt = tc / STEPS_PER_CONTACT
+    b = ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    al = b.add_material(make_material("al", AL_ALLOY))
+    rigid = b.add_material(make_material("rigid", AL_ALLOY, rigid=True))
+    b.set_interaction(al, al, Interaction(CASE678_MU, 0.0, CASE678_E))
+    for o in omegas:
+        w = b.add_world()
+        b.set_interaction(al, rigid, Interaction(CASE678_MU, 0.0, CASE678_E), world=w)
+        b.add_sphere(w, (0.0, 0.0, R + 2.5 * vn * dt), R, al, velocity=(0.0, 0.0, -vn), omega=(0.0, float(o), 0.0))
+        b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), rigid)
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt, force_dt=True, clip_attractive=clip,
+                                                        coulomb_spring_only=spring_only))
+    if record is not None:
+        sim.advance(int(1.3 * STEPS_PER_CONTACT), record)
+    else:
+        advance_through_contact(sim, 20 * STEPS_PER_CONTACT)
+    return sim, m, R
+
+
+def test_case6_spinning_sphere_on_plane_gross_sliding(device):
+    """Case 6 (clip_attractive=True, so F_n >= 0 and rigid-body theory applies exactly):
+    v = (0, 0, -v_n), omega = omega_0 e_y. The contact point at -R e_z slides with
+    u = -R omega_0 e_x; J_n = m (1 + e') v_n with e' the (clipped) normal rebound ratio;
+    friction impulse mu J_n sign(omega_0) e_x:
+      v_x' = sign(omega_0) mu (1 + e') v_n,
+      omega_y' = omega_0 - sign(omega_0) (5/2) mu (1 + e') v_n / R,
+    valid while R |omega_0| > 3.5 mu (1 + e') v_n (|omega_0| > 4.3 rad/s).
+    """
+    omegas = np.array([-40.0, -20.0, -10.0, -5.0, 5.0, 10.0, 20.0, 40.0])
+    sim, m, R = _case6(device, omegas, clip=True)
+    v, w = sim.state.velocities(), sim.state.angular_velocities()
+    en = v[:, 2] / CASE678_V
+    assert np.all(np.abs(en / 0.550 - 1) < TOL_COR), en
+    for k, o in enumerate(omegas):
+        v1, w1, _, _, ut, s = rigid_sliding_impact(m, 0.4 * m * R * R, (0, 0, -R), (0, 0, -CASE678_V), (0, o, 0),
+                                                   (0, 0, 1), en[k], CASE678_MU)
+        assert ut @ s > 0  # sliding throughout
+        assert abs(v[k, 0] / v1[0] - 1) < TOL_COR, (o, v[k, 0], v1[0])
+        assert abs((w[k, 1] - o) / (w1[1] - o) - 1) < TOL_COR, (o, w[k, 1], w1[1])
+
+
+def test_case6_default_mode_friction_impulse_is_mu_times_integral_of_abs_fn(device):
+    """Case 6 in the default mode (attraction allowed, e' = e = 0.5): the Coulomb cap is
+    mu |F_n| (contact-model.md) also during the attractive tail, so in gross sliding the
+    friction impulse is mu * integral |F_n| dt = mu J_n * r with r = 1.0670 for e = 0.5
+    from the scale-free damped-Hertz equation (integrated with scipy):
+    v_x' = sign(omega_0) r mu (1 + e) v_n."""
+    _, j, j_abs = damped_hertz_impulses(CASE678_E, clip=False)
+    ratio = j_abs / j
+    omegas = np.array([-40.0, -10.0, 10.0, 40.0])
+    sim, m, R = _case6(device, omegas, clip=False)
+    v = sim.state.velocities()
+    expected = np.sign(omegas) * ratio * CASE678_MU * (1 + CASE678_E) * CASE678_V
+    assert np.all(np.abs(v[:, 0] / expected - 1) < TOL_COR), (v[:, 0], expected)
+
+
+def test_tangential_force_never_exceeds_coulomb_limit(device):
+    """Coulomb's law: at every step of a contact |F_t| <= mu |F_n|, damping included (the
+    default tests the total tangential force against the cap). Forces are read as
+    m dv/dt (symplectic Euler), tangential from v_x, normal from v_z; case 6 at
+    omega_0 = 40 rad/s, where the tangential damping alone would reach ~18 |F_n| early
+    in the contact."""
+    omegas = [40.0]
+    hist = []
+    sim, m, R = _case6(device, omegas, clip=True, record=lambda s: hist.append(s.velocities()[0].copy()))
+    dv = np.diff(np.array(hist), axis=0) * m / sim.dt
+    fn, ft = dv[:, 2], np.hypot(dv[:, 0], dv[:, 1])
+    on = fn > 0
+    worst = np.max(ft[on] / (CASE678_MU * fn[on]))
+    assert worst < 1 + 1e-6, worst
+
+
+def test_case7_point_symmetric_spins_gross_sliding_values(device):
+    """Case 7, equal spins omega_0 e_z, clip_attractive=True. Relative contact-point
+    velocity u = (omega_0 e_z x R e_x) - (omega_0 e_z x (-R e_x)) = 2 R omega_0 e_y,
+    J_n = (m/2)(1 + e') 2 v_0, friction on sphere 1: -mu J_n e_y at R e_x:
+      v_1y' = -mu J_n / m = -mu (1 + e') v_0,   v_2y' = +mu (1 + e') v_0,
+      omega_1z' = omega_2z' = omega_0 - (5/2) mu (1 + e') v_0 / R,
+    while 2 R omega_0 > 7 mu (1 + e') v_0 (omega_0 > 4.3 rad/s)."""
+    omegas = np.array([10.0, 20.0, 40.0])
+    s = [(0.0, 0.0, o) for o in omegas]
+    r = _two_sphere_sweep(device, 0.1, 0.1, CASE678_V, -CASE678_V, s, s, clip=True)
+    v, w = r["v"], r["w"]
+    en = -v[:, 0, 0] / CASE678_V
+    assert np.all(np.abs(en / 0.550 - 1) < TOL_COR), en
+    dv = CASE678_MU * (1 + en) * CASE678_V
+    assert np.all(2 * 0.1 * omegas > 7 * dv)
+    assert np.all(np.abs(-v[:, 0, 1] / dv - 1) < TOL_COR), (v[:, 0, 1], dv)
+    assert np.all(np.abs((omegas - w[:, 0, 2]) / (2.5 * dv / 0.1) - 1) < TOL_COR), (w[:, 0, 2], omegas - 2.5 * dv / 0.1)
+
+
+def test_case8_unequal_spheres_gross_sliding_values(device):
+    """Case 8 (R1 = 0.1 m at 0.2 m/s with spin omega_0 e_z, R2 = 0.5 m at rest),
+    clip_attractive=True: rigid-body gross sliding with 1/m* = 1/m1 + 1/m2,
+    J_n = m* (1 + e') v_0, friction impulse mu J_n against the slip R1 omega_0 e_y:
+      v_1y' = -mu J_n / m1, v_2y' = mu J_n / m2,
+      omega_1z' = omega_0 - mu J_n R1 / I1, omega_2z' = -mu J_n R2 / I2,
+    (I = 0.4 m R^2), valid while R1 omega_0 > mu J_n (1/m1 + R1^2/I1 + 1/m2 + R2^2/I2)."""
+    omegas = np.array([10.0, 20.0, 40.0])
+    s = [(0.0, 0.0, o) for o in omegas]
+    z = [(0.0, 0.0, 0.0)] * len(omegas)
+    r = _two_sphere_sweep(device, 0.1, 0.5, CASE678_V, 0.0, s, z, clip=True)
+    m, inertia = r["m"], r["inertia"]
+    for k, o in enumerate(omegas):
+        en = (r["v"][k, 1, 0] - r["v"][k, 0, 0]) / CASE678_V
+        v1, w1, v2, w2, ut, sdir = rigid_sliding_impact(
+            m[0], inertia[0], (0.1, 0, 0), (CASE678_V, 0, 0), (0, 0, o), (-1, 0, 0), en, CASE678_MU,
+            m2=m[1], i2=inertia[1], a2=(-0.5, 0, 0))
+        assert ut @ sdir > 0
+        assert abs(r["v"][k, 0, 1] / v1[1] - 1) < TOL_COR, (o, r["v"][k, 0, 1], v1[1])
+        assert abs(r["v"][k, 1, 1] / v2[1] - 1) < TOL_COR, (o, r["v"][k, 1, 1], v2[1])
+        assert abs((r["w"][k, 0, 2] - o) / (w1[2] - o) - 1) < TOL_COR, (o, r["w"][k, 0, 2], w1[2])
+        assert abs(r["w"][k, 1, 2] / w2[2] - 1) < TOL_COR, (o, r["w"][k, 1, 2], w2[2])
+
+
+def test_coulomb_spring_only_option_lets_damping_exceed_the_cap(device):
+    """With SolverOptions(coulomb_spring_only=True) (LIGGGHTS' test of the spring force
+    alone) the undamped-by-the-cap tangential damping adds friction impulse early in a
+    sliding contact: case 6 (clipped) then exceeds the rigid-body friction impulse
+    mu J_n by more than 5 % (measured 7-9 %), while the default stays within 2 %."""
+    omegas = np.array([10.0, 40.0])
+    sim, m, R = _case6(device, omegas, clip=True, spring_only=True)
+    v = sim.state.velocities()
+    en = v[:, 2] / CASE678_V
+    rigid = np.sign(omegas) * CASE678_MU * (1 + en) * CASE678_V
+    assert np.all(v[:, 0] / rigid - 1 > 0.05), v[:, 0] / rigid
