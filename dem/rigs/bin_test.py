@@ -72,6 +72,9 @@ def run_bin_stages(setup: RigSetup, runner, cfg):
             runner.settle("settle" + suffix, 0.5 * st.settle_cap)
     runner.settle("settle", st.settle_cap)
     sim = setup.sim
+    z = sim.state.positions()[:, 2]
+    act = sim.state.active()
+    setup.info["layer_mean_z"] = [float(z[p.pool.ids][act[p.pool.ids]].mean()) for p in setup.pourers]
     spilled = np.flatnonzero(sim.state.active() & ~in_bucket(sim, setup.info, g))
     if len(spilled):
         sim.deactivate(spilled)
