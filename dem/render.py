@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 import warp as wp
 
+from . import precision as _precision  # noqa: F401  (the engine's Warp configuration)
 from .launch import chunk_size
 
 log = logging.getLogger(__name__)
@@ -310,15 +311,17 @@ def _splat(proj: wp.array(dtype=wp.vec4d), zbuf: wp.array(dtype=wp.float64), ibu
         if rp > wp.float64(0.0):
             if cx + rp > wp.float64(0.0) and cx - rp < wp.float64(width) and cy + rp > wp.float64(0.0) and cy - rp < wp.float64(height):
                 # rows and columns with one pixel of slack; the disc test decides
-                i0 = wp.max(int(wp.floor(cy - rp - half)), 0)
-                i1 = wp.min(int(wp.ceil(cy + rp - half)), height - 1)
+                zero = wp.float64(0.0)
+                # clamped before the conversion to int, which huge values would overflow
+                i0 = int(wp.max(wp.floor(cy - rp - half), zero))
+                i1 = int(wp.min(wp.ceil(cy + rp - half), wp.float64(height - 1)))
                 r2 = rp * rp
                 for i in range(i0, i1 + 1):
                     dy = wp.float64(i) + half - cy
                     # the row's chord, one pixel of slack on each side
-                    hw = wp.sqrt(wp.max(r2 - dy * dy, wp.float64(0.0)))
-                    j0 = wp.max(int(wp.floor(cx - hw - half)), 0)
-                    j1 = wp.min(int(wp.ceil(cx + hw - half)), width - 1)
+                    hw = wp.sqrt(wp.max(r2 - dy * dy, zero))
+                    j0 = int(wp.max(wp.floor(cx - hw - half), zero))
+                    j1 = int(wp.min(wp.ceil(cx + hw - half), wp.float64(width - 1)))
                     for j in range(j0, j1 + 1):
                         dx = wp.float64(j) + half - cx
                         q2 = dx * dx + dy * dy
