@@ -168,7 +168,10 @@ def _run_generic(scene, device, out_dir, vtk):
     out_dir.mkdir(parents=True, exist_ok=True)
     h5 = out_dir / "snapshots.h5"
     steps_total = max(1, round(sc.duration / sim.dt))
-    every = max(1, round(sc.output_interval / sim.dt))
+    # snapshot k at the step nearest k * output_interval, and one at the end
+    n_out = int(sc.duration / sc.output_interval + 1e-9)
+    out_steps = sorted({min(steps_total, round(k * sc.output_interval / sim.dt)) for k in range(1, n_out + 1)}
+                       | {steps_total})
     t0 = time.perf_counter()
     failed = None
     with SnapshotWriter(h5, sim) as writer, Progress(
@@ -179,13 +182,11 @@ def _run_generic(scene, device, out_dir, vtk):
         writer.write()
         done = 0
         try:
-            while done < steps_total:
-                n = min(every - (done % every), steps_total - done)
-                sim.advance(n)
-                done += n
+            for target in out_steps:
+                sim.advance(target - done)
+                done = target
                 bar.update(task, completed=done)
-                if done % every == 0 or done == steps_total:
-                    writer.write()
+                writer.write()
         except NonFiniteStateError as e:
             failed = str(e)
     wall = time.perf_counter() - t0
