@@ -243,3 +243,16 @@ def test_bundled_drop_scene_loads_and_builds(device):
     d = np.linalg.norm(x[:, None] - x[None], axis=2) - (r[:, None] + r[None])
     np.fill_diagonal(d, 1.0)
     assert d.min() >= -1e-12
+
+
+def test_dem_run_snapshot_count_with_the_default_dt(device, tmp_path):
+    d = base_scene()
+    del d["simulation"]["dt"]  # default 0.2 T_R = 13.2 us: 0.002 s is 151.4 steps, 0.01 s is 757.0
+    scene = write_scene(tmp_path, d)
+    out = tmp_path / "out"
+    res = CliRunner().invoke(main, ["run", str(scene), "--device", device, "--out", str(out), "--no-vtk"])
+    assert res.exit_code == 0, res.output
+    steps = list_snapshots(out / "snapshots.h5")
+    times = [read_snapshot(out / "snapshots.h5", s)["time"] for s in steps]
+    assert len(steps) == round(0.01 / 0.002) + 1, (steps, times)
+    assert max(abs(t - 0.002 * k) for k, t in enumerate(times)) <= 13.3e-6  # within one step of k * interval
