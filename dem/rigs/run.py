@@ -87,8 +87,7 @@ def run_rig(cfg, device="cpu", out_dir=None, progress=None, snapshots: bool = Tr
         out_dir.mkdir(parents=True, exist_ok=True)
         if snapshots:
             h5 = out_dir / "snapshots.h5"
-            writer = SnapshotWriter(h5, sim)
-            writer.write()
+            writer = SnapshotWriter(h5, sim)  # first snapshot after one output interval (nothing poured at t = 0)
     runner = StageRunner(sim, cfg.stages, writer, cfg.output_interval, progress)
     t1 = time.perf_counter()
     try:

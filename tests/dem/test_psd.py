@@ -1,5 +1,6 @@
 """Sieve classes -> number distribution -> per-particle sampling; the assets' data files."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -89,3 +90,39 @@ def test_bad_rig_scene_values_name_the_key(data, msg):
 def test_geometry_override_converts_mm():
     cfg = rig_config_from_dict({"rig": {"type": "ledge"}, "geometry": {"length_mm": 250.0}})
     assert cfg.geometry.length == 0.25 and cfg.geometry.width == pytest.approx(0.14)
+
+
+def test_pourer_follows_the_mass_rate_without_overlaps(device):
+    """Ledge inlet at coarse x3: after each batch the inserted mass is rate * (t + interval)
+    to within one particle, and freshly inserted particles overlap nothing."""
+    from scipy.spatial import cKDTree
+
+    from dem.rigs.config import load_rig_scene
+    from dem.rigs.ledge import build_ledge
+
+    cfg = dataclasses.replace(load_rig_scene("assets/scenes/ledge.toml"), coarse=3.0)
+    setup = build_ledge(cfg, device)
+    sim, p = setup.sim, setup.pourers[0]
+    mass = sim.model.host["body_mass"]
+    n_steps = max(1, round(p.interval / sim.dt))
+    for _ in range(6):
+        t = sim.time
+        p.insert_due(sim)
+        got = mass[np.concatenate(p.inserted_ids)].sum()
+        assert got <= p.rate * (t + p.interval) + mass.max() + 1e-12
+        assert got >= min(p.pool.total_mass, p.rate * (t + p.interval)) - mass.max() - 1e-12
+        act = sim.state.active()
+        new = np.zeros(len(act), bool)
+        new[p.inserted_ids[-1]] = True
+        x = sim.state.sphere_positions()[act]
+        r = sim.model.host["sphere_radius"][act]
+        fresh = new[act]
+        pairs = cKDTree(x).query_pairs(2 * r.max(), output_type="ndarray")
+        pairs = pairs[fresh[pairs[:, 0]] | fresh[pairs[:, 1]]] if len(pairs) else pairs
+        if len(pairs):
+            gap = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1) - r[pairs[:, 0]] - r[pairs[:, 1]]
+            assert gap.min() > -1e-9
+        sim.advance(n_steps)
+    v = sim.state.velocities()[p.inserted_ids[-1]]
+    # the last batch falls freely (unless a bouncing particle met it)
+    assert np.median(v[:, 2]) == pytest.approx(-p.inlet.speed - 9.81 * n_steps * sim.dt, rel=1e-9)
