@@ -29,7 +29,8 @@ def main(verbose):
 def _device(value: str) -> str:
     import warp as wp
 
-    wp.config.quiet = True
+    from . import precision  # noqa: F401  (quiets Warp's banner before it initialises)
+
     wp.init()
     allowed = ["cpu"] + [d.alias for d in wp.get_cuda_devices()]
     if value not in allowed:

@@ -210,7 +210,7 @@ class Solver:
                 f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping input?)"
             )
         if flags[integrate.FLAG_REMOVED]:
-            log.info("step %d: bodies left the domain; removed so far per world: %s", state_out.step,
+            log.debug("step %d: bodies left the domain; removed so far per world: %s", state_out.step,
                      state_out.removed.numpy().tolist())
         self._rebuild = bool(flags[integrate.FLAG_REBUILD])
 

@@ -30,6 +30,8 @@ def sphere_cloud(snap: dict):
     sb = snap["sphere_body"]
     active = snap["body_active"][sb].astype(bool)
     cloud = pv.PolyData(np.asarray(snap["sphere_x"], float)[active])
+    if not active.any():
+        return cloud  # VTK takes no empty arrays: an empty cloud without point data
     cloud.point_data["radius"] = np.asarray(snap["sphere_radius"], float)[active]
     cloud.point_data["velocity"] = np.asarray(snap["body_v"], float)[sb][active]
     cloud.point_data["angular_velocity"] = np.asarray(snap["body_omega"], float)[sb][active]

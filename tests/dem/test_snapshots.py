@@ -243,3 +243,20 @@ def test_vtk_export_writes_a_vtp_per_snapshot_and_a_pvd(device, tmp_path):
         assert cloud.n_points == count == int(active.sum())
         assert np.array_equal(np.asarray(cloud.point_data["radius"]), r[active])
         assert np.allclose(np.asarray(cloud.points), snap["sphere_x"][active], rtol=0, atol=1e-6)
+
+
+def test_vtk_export_of_a_snapshot_without_active_bodies(device, tmp_path):
+    pv = pytest.importorskip("pyvista")
+    b = ModelBuilder()
+    m = b.add_material(Material("p", 3985.0, 1e8, 0.25))
+    b.set_interaction(m, m, Interaction(0.5, 0.3, 0.42))
+    w = b.add_world()
+    b.add_spheres(w, np.zeros((3, 3)), 0.005, m, active=False)
+    b.add_plane(w, (0, 0, 0), (0, 0, 1), m)
+    sim = Simulation(*b.finalize(device))
+    h5 = tmp_path / "s.h5"
+    with SnapshotWriter(h5, sim) as out:
+        out.write()
+    paths = export_file(h5, tmp_path / "vtk", sim.model.wall_specs)
+    assert pv.read(str(paths[0])).n_points == 0
+    assert pv.read(str(paths[1])).n_cells == 1
