@@ -156,30 +156,7 @@ def start_motion(sim, wall_id: int, t_start: float):
     """Shift the motion schedules of wall ``wall_id`` (a builder id) so that the schedule's
     time 0 is ``t_start``: rigs build moving walls with schedules relative to the start
     of their stage, parked at :data:`PARKED` until this call."""
-    import dataclasses
-
-    import warp as wp
-
-    from ..motion import Motion
-
-    m = sim.model
-    k = int(np.nonzero(m.wall_order == wall_id)[0][0])
-    spec = m.wall_specs[k]
-    mo = spec.motion
-    shift = t_start - PARKED
-    new = Motion(translation=[(t + shift, v) for t, v in mo.translation], rotation=[(t + shift, w) for t, w in mo.rotation],
-                 pivot=mo.pivot, axis=mo.axis)
-    m.wall_specs[k] = dataclasses.replace(spec, motion=new)
-    tr_t = m.walls.tr_t.numpy().astype(float)
-    s0 = int(m.walls.tr_start.numpy()[k])
-    tr_t[s0:s0 + len(mo.translation)] += shift
-    rot_t = m.walls.rot_t.numpy().astype(float)
-    r0 = int(m.walls.rot_start.numpy()[k])
-    rot_t[r0:r0 + len(mo.rotation)] += shift
-    if len(tr_t):
-        m.walls.tr_t.assign(wp.array(tr_t, dtype=m.walls.tr_t.dtype, device=m.device))
-    if len(rot_t):
-        m.walls.rot_t.assign(wp.array(rot_t, dtype=m.walls.rot_t.dtype, device=m.device))
+    sim.model.shift_motion(wall_id, t_start - PARKED)
     sim.solver.invalidate()
 
 
