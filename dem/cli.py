@@ -103,12 +103,13 @@ def _run_rig(scene, device, out_dir, vtk, coarse, seed):
         except ValueError as e:
             raise click.ClickException(f"{scene}: {e}") from None
     res.pop("image", None)
+    walls = res.pop("walls", None)
     _echo_result(scene.name, res)
     if vtk and res.get("files", {}).get("snapshots"):
         try:
             from .vtk_export import export_file
 
-            paths = export_file(res["files"]["snapshots"], out_dir / "vtk", None)
+            paths = export_file(res["files"]["snapshots"], out_dir / "vtk", walls)
             click.echo(f"vtk: {out_dir / 'vtk'} ({len(paths)} files)")
         except (RuntimeError, TypeError, ValueError) as e:
             click.echo(f"vtk export skipped: {e}", err=True)

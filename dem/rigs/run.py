@@ -121,4 +121,5 @@ def run_rig(cfg, device="cpu", out_dir=None, progress=None, snapshots: bool = Tr
             write_rig_metadata(h5, result)
         (out_dir / "result.json").write_text(json.dumps(result, indent=1))
     result["image"] = image
+    result["walls"] = sim.model.wall_specs  # for the VTK export (not part of result.json)
     return result
