@@ -12,6 +12,10 @@ against mu_s |F_n|, so that the friction force never exceeds Coulomb's bound
 the design document's literal wording. When the limit is reached the spring is
 rescaled to carry mu_s |F_n| along the tested force and no damping acts that step.
 
+Rolling friction: as type C, the damping torque acts in full while the spring torque
+is below mu_r R* |F_n| (at contact onset it can then exceed that bound);
+``rolling_cap_total`` caps spring + damping instead, as the Coulomb limit does.
+
 Damping always opposes the relative motion: with beta = ln(e)/sqrt(ln(e)^2 + pi^2)
 (beta <= 0) the normal damping force on i is +2 sqrt(5/6) beta sqrt(S_n m*) v_n, which
 is the design document's formula with v_n taken as the approach speed.
@@ -30,6 +34,7 @@ class ContactOptions:
 
     clip_attractive: int  # 1: F_n >= 0
     coulomb_spring_only: int  # 1: test only the spring force against mu |F_n| (0: spring + damping)
+    rolling_cap_total: int  # 1: cap spring + damping rolling torque at mu_r R* |F_n| (0: the spring, as type C)
     eta_r: real  # rolling viscous damping ratio
     f_r: real  # factor on the rolling damping torque at the cap
     kr_factor: real  # k_r = kr_factor * k_n * mu_r^2 * R*^2 (2.25 in type C)
@@ -104,6 +109,13 @@ def hertz_mindlin(
             if mr_len > real(0.0):
                 mr = mr * (m_cap / mr_len)
             md = md * opt.f_r
+        elif opt.rolling_cap_total != 0:
+            m_tot = mr + md
+            m_tot_len = wp.length(m_tot)
+            if m_tot_len > m_cap:
+                # the total torque at the cap: the spring carries it, no damping this step
+                mr = m_tot * (m_cap / m_tot_len)
+                md = vec3(real(0.0), real(0.0), real(0.0))
     return fn * n + ft, mr + md, xi, mr
 
 

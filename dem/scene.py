@@ -58,7 +58,8 @@ class SceneError(ValueError):
 
 _TOP = {"simulation", "options", "materials", "interactions", "templates", "domain", "walls", "particles"}
 _SIM = {"duration": True, "output_interval": False, "dt": False, "gravity": False, "seed": False, "worlds": False}
-_OPTIONS = {"force_dt", "integrator", "clip_attractive", "coulomb_spring_only", "eta_r", "f_r", "kr_factor", "skin", "cell_size"}
+_OPTIONS = {"force_dt", "integrator", "clip_attractive", "coulomb_spring_only", "rolling_cap_total", "eta_r", "f_r",
+            "kr_factor", "skin", "cell_size"}
 _MATERIAL = {"name": True, "density": True, "shear_modulus": True, "poisson": True, "rigid": False}
 _INTERACTION = {"pair": True, "sliding": True, "rolling": True, "restitution": True}
 _TEMPLATE = {"name": True, "builtin": False, "offsets": False, "radii": False}

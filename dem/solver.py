@@ -46,6 +46,10 @@ class SolverOptions:
     coulomb_spring_only : bool
         Test only the tangential spring force against mu_s |F_n| (default False:
         spring + damping, so that |F_t| <= mu_s |F_n| always).
+    rolling_cap_total : bool
+        Cap the total rolling torque (spring + damping) at mu_r R* |F_n| (default False:
+        type C as in contact-model.md, which caps the spring and lets the damping act
+        in full below the cap).
     eta_r, f_r, kr_factor : float
         Rolling friction type C: viscous damping ratio (0.3), damping factor at the
         cap (0), stiffness prefactor (2.25).
@@ -60,6 +64,7 @@ class SolverOptions:
     integrator: str = "euler"
     clip_attractive: bool = False
     coulomb_spring_only: bool = False
+    rolling_cap_total: bool = False
     eta_r: float = 0.3
     f_r: float = 0.0
     kr_factor: float = 2.25
@@ -102,6 +107,7 @@ class Solver:
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
         co.coulomb_spring_only = 1 if opt.coulomb_spring_only else 0
+        co.rolling_cap_total = 1 if opt.rolling_cap_total else 0
         co.eta_r = opt.eta_r
         co.f_r = opt.f_r
         co.kr_factor = opt.kr_factor

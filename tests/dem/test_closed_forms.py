@@ -185,7 +185,8 @@ def test_clump_on_incline_slides_iff_tan_exceeds_mu(device):
 
 
 # ---------------------------------------------------------------------------- rolling friction
-def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device):
+@pytest.mark.parametrize("cap_total", [False, True])
+def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device, cap_total):
     """A pellet rolling without slip on a horizontal rigid plane (v0, omega0 = v0 / R)
     with rolling friction type C, fully mobilised: the resisting torque is
     mu_r R* N = mu_r R m g (R* = R), against the rotation. With the static friction force
@@ -199,6 +200,8 @@ def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device):
     builds up (the first ~0.4 ms) type C adds the viscous torque -C_r omega, which
     exceeds mu_r R N then and takes up to 4 % of v0. At 1.3 t_s the sphere is at rest
     (|v|, |omega R| < 1 % v0; the elastic rolling spring rocks it back and forth before).
+    With ``rolling_cap_total`` the total torque never exceeds mu_r R N, so the sphere
+    first stops within [0.99, 1.01] t_s.
     """
     mus = np.array([0.05, 0.1, 0.2])
     t_stop = 0.1
@@ -219,7 +222,7 @@ def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device):
         b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), rigid)
         b.add_sphere(w, (0.0, 0.0, R_PELLET - d_eq), R_PELLET, m, velocity=(v, 0.0, 0.0),
                      omega=(0.0, v / R_PELLET, 0.0))
-    sim = Simulation(*b.finalize(device))
+    sim = Simulation(*b.finalize(device), SolverOptions(rolling_cap_total=cap_total))
     ts, vs = [], []
 
     def record(s):
@@ -234,7 +237,8 @@ def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device):
     assert np.all(np.abs(decel / a - 1) < 0.03), (decel, a)
     t_zero = np.array([ts[np.argmax(vs[:, k] <= 0)] for k in range(len(mus))])
     print("rolling friction: first stop at", t_zero / t_stop, "t_s")
-    assert np.all(np.any(vs <= 0, axis=0)) and np.all((t_zero > 0.9 * t_stop) & (t_zero < 1.01 * t_stop)), t_zero
+    lo = 0.99 if cap_total else 0.9
+    assert np.all(np.any(vs <= 0, axis=0)) and np.all((t_zero > lo * t_stop) & (t_zero < 1.01 * t_stop)), t_zero
     v_end = sim.state.velocities()
     w_end = sim.state.angular_velocities()
     assert np.all(np.abs(v_end[:, 0]) < 0.01 * v0), v_end
