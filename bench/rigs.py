@@ -15,7 +15,6 @@ cap to S simulated seconds, for slow devices) and prints per rig one line:
 import argparse
 import dataclasses
 import logging
-import math
 import time
 
 import warp as wp

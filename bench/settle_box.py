@@ -7,7 +7,6 @@ Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psp
 
 import argparse
 import logging
-import math
 import time
 
 import numpy as np

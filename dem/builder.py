@@ -27,7 +27,7 @@ import numpy as np
 from .clump import clump_mass_properties
 from .materials import Interaction, Material
 from .motion import STATIC, Motion
-from .validation import check_finite, check_positive, check_vector
+from .validation import check_positive, check_vector
 from .walls import FACE_NAMES, Wall, frame_from_axes, frame_from_normal
 
 INFINITE_DOMAIN = 1e30

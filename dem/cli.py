@@ -239,8 +239,6 @@ def _camera(snap, meta, mm_per_px):
 
     if meta is not None:
         return camera_from_dict(meta["camera"], mm_per_px)
-    import numpy as np
-
     act = snap["body_active"][snap["sphere_body"]] != 0
     x, r = snap["sphere_x"][act], snap["sphere_radius"][act]
     if len(x) == 0:

@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .validation import check_positive
+
 __all__ = [
     "ClumpMassProperties",
     "clump_mass_properties",
@@ -89,16 +91,6 @@ def _validate_spheres(offsets, radii) -> tuple[np.ndarray, np.ndarray]:
     if not np.all(np.isfinite(rad)) or not np.all(rad > 0.0):
         raise ValueError(f"radii must be finite and > 0; got {rad.tolist()}")
     return off, rad
-
-
-def _validate_positive(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
-    return v
 
 
 def _grid_moments(off: np.ndarray, rad: np.ndarray, resolution: int):
@@ -238,7 +230,7 @@ def clump_mass_properties(
     True
     """
     off, rad = _validate_spheres(offsets, radii)
-    rho = _validate_positive("density", density)
+    rho = check_positive("density", density)
     if method not in _ALLOWED_METHODS:
         raise ValueError(f"method must be one of {_ALLOWED_METHODS}; got {method!r}")
     if resolution is None:
@@ -365,7 +357,7 @@ def scaled_clump(offsets, radii, *, equivalent_diameter) -> tuple[np.ndarray, np
     True
     """
     off, rad = _validate_spheres(offsets, radii)
-    d_eq = _validate_positive("equivalent_diameter", equivalent_diameter)
+    d_eq = check_positive("equivalent_diameter", equivalent_diameter)
     v_template = union_volume(off, rad)
     v_target = math.pi * d_eq**3 / 6.0
     s = (v_target / v_template) ** (1.0 / 3.0)

@@ -6,7 +6,6 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .layout import Kinematics, Spheres
-from .precision import real, vec3
 
 
 @wp.kernel

@@ -15,6 +15,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from .validation import check_nonnegative, check_positive, check_vector
+
 __all__ = [
     "lattice_positions",
     "lattice_in_box",
@@ -29,33 +31,6 @@ _MAX_BATCH = 256
 
 
 # --------------------------------------------------------------------------- validation
-
-
-def _vec3(name: str, value) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float64)
-    if a.shape != (3,) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be 3 finite numbers; got {value!r}")
-    return a
-
-
-def _positive(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}") from None
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"{name} must be a finite number > 0; got {value!r}")
-    return v
-
-
-def _nonnegative(name: str, value) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}") from None
-    if not math.isfinite(v) or v < 0.0:
-        raise ValueError(f"{name} must be a finite number >= 0; got {value!r}")
-    return v
 
 
 def _radii(value) -> np.ndarray:
@@ -121,7 +96,7 @@ def lattice_positions(n_per_axis, spacing, origin=(0.0, 0.0, 0.0)) -> np.ndarray
     s = np.broadcast_to(s, (3,)) if s.ndim == 0 else s
     if s.shape != (3,) or not np.all(np.isfinite(s)) or not np.all(s > 0.0):
         raise ValueError(f"spacing must be a number > 0 or 3 numbers > 0; got {spacing!r}")
-    o = _vec3("origin", origin)
+    o = np.asarray(check_vector("origin", origin))
     nx, ny, nz = (int(v) for v in n)
     k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
     idx = np.stack([i.ravel(), j.ravel(), k.ravel()], axis=1).astype(np.float64)
@@ -154,7 +129,7 @@ def lattice_in_box(lo, hi, spacing) -> np.ndarray:
     >>> p.shape
     (6, 3)
     """
-    lo_a, hi_a = _vec3("lo", lo), _vec3("hi", hi)
+    lo_a, hi_a = np.asarray(check_vector("lo", lo)), np.asarray(check_vector("hi", hi))
     if not np.all(hi_a > lo_a):
         raise ValueError(f"hi must be > lo on every axis; got lo={lo!r}, hi={hi!r}")
     s = np.asarray(spacing, dtype=np.float64)
@@ -328,12 +303,12 @@ def random_in_box(
     True
     """
     r = _radii(radii)
-    lo_a, hi_a = _vec3("lo", lo), _vec3("hi", hi)
+    lo_a, hi_a = np.asarray(check_vector("lo", lo)), np.asarray(check_vector("hi", hi))
     if not np.all(hi_a > lo_a):
         raise ValueError(f"hi must be > lo on every axis; got lo={lo!r}, hi={hi!r}")
     gen = _generator(rng)
     attempts = _attempts(max_attempts_per_particle)
-    gap = _nonnegative("wall_gap", wall_gap)
+    gap = check_nonnegative("wall_gap", wall_gap)
 
     def fits(rad: float) -> bool:
         return bool(np.all(hi_a - lo_a >= 2.0 * (rad + gap)))
@@ -406,7 +381,7 @@ def random_in_cylinder(
     c = np.asarray(center_xy, dtype=np.float64)
     if c.shape != (2,) or not np.all(np.isfinite(c)):
         raise ValueError(f"center_xy must be 2 finite numbers; got {center_xy!r}")
-    big_r = _positive("radius", radius)
+    big_r = check_positive("radius", radius)
     try:
         z0, z1 = float(z_lo), float(z_hi)
     except (TypeError, ValueError):
@@ -415,7 +390,7 @@ def random_in_cylinder(
         raise ValueError(f"z_hi must be > z_lo (both finite); got z_lo={z_lo!r}, z_hi={z_hi!r}")
     gen = _generator(rng)
     attempts = _attempts(max_attempts_per_particle)
-    gap = _nonnegative("wall_gap", wall_gap)
+    gap = check_nonnegative("wall_gap", wall_gap)
 
     def fits(rad: float) -> bool:
         return big_r >= rad + gap and z1 - z0 >= 2.0 * (rad + gap)

@@ -9,14 +9,13 @@ positions, half kick).
 import logging
 from dataclasses import dataclass
 
-import numpy as np
 import warp as wp
 
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
 from .launch import LaunchCache
-from .precision import real, vec3
+from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
 log = logging.getLogger(__name__)
@@ -153,7 +152,6 @@ class Solver:
     def compute_loads(self, kin_state, hist_in, hist_out, loads_state):
         """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
         m = self.model
-        dev = m.device
         loads_state.loads.f.zero_()
         loads_state.loads.t.zero_()
         if m.n_walls:
@@ -175,7 +173,6 @@ class Solver:
     def step(self, state_in, state_out):
         """Advance ``state_in`` by ``self.dt`` into ``state_out``."""
         m = self.model
-        dev = m.device
         dt = self.dt
         if self._rebuild or not self.pairs.valid:
             self._cache.clear()

@@ -11,7 +11,7 @@ import numpy as np
 import warp as wp
 
 from .layout import Kinematics, Loads, WallHistory
-from .precision import quat, real, vec3
+from .precision import quat, vec3
 
 MAX_WALL_CONTACTS = 8  # wall-contact slots per sphere
 

@@ -48,7 +48,7 @@ def wall_surfaces(walls, t: float, extent: float = 1.0):
     parts = []
     for k, w in enumerate(walls):
         c = np.asarray(w.center, float)
-        ex, ey, ez = w.axes[:, 0], w.axes[:, 1], w.axes[:, 2]
+        ex, ey = w.axes[:, 0], w.axes[:, 1]
         if w.kind in ("plane", "rect"):
             hu, hv = (extent, extent) if w.kind == "plane" else w.size[:2]
             pts = np.array([c - hu * ex - hv * ey, c + hu * ex - hv * ey, c + hu * ex + hv * ey, c - hu * ex + hv * ey])

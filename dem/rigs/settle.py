@@ -9,7 +9,6 @@ import logging
 import time
 from dataclasses import asdict, dataclass, field
 
-import numpy as np
 
 from ..diagnostics import kinetic_energy
 

@@ -233,8 +233,8 @@ Z1, Z2 = np.zeros((1, 3)), np.zeros((2, 3))
         (dict(offsets=Z2, radii=[1, 0]), "radii must be finite and > 0"),
         (dict(offsets=Z2, radii=[1, np.nan]), "radii must be finite"),
         (dict(offsets=[[0, 0, np.inf]], radii=[1]), "offsets must be finite"),
-        (dict(offsets=Z1, radii=[1], density=-2.0), "density must be a finite number > 0"),
-        (dict(offsets=Z1, radii=[1], density="x"), "density must be a finite number > 0"),
+        (dict(offsets=Z1, radii=[1], density=-2.0), "density = -2 is not allowed; it must be > 0"),
+        (dict(offsets=Z1, radii=[1], density="x"), "density = 'x' is not a number"),
         (dict(offsets=Z1, radii=[1], method="mc"), "method must be one of"),
         (dict(offsets=Z1, radii=[1], resolution=4), "resolution must be an integer >= 16"),
         (dict(offsets=Z1, radii=[1], resolution=64.0), "resolution must be an integer"),
@@ -248,7 +248,7 @@ def test_invalid_input_messages(kwargs, fragment):
 
 def test_scaled_clump_invalid_diameter():
     off, rad = sinter_template()
-    with pytest.raises(ValueError, match="equivalent_diameter must be a finite number > 0"):
+    with pytest.raises(ValueError, match="equivalent_diameter = 0 is not allowed; it must be > 0"):
         scaled_clump(off, rad, equivalent_diameter=0.0)
 
 

@@ -36,7 +36,6 @@ and adds 7-9 % friction impulse for e = 0.5 (a test documents that option).
 import math
 
 import numpy as np
-import pytest
 from scipy.integrate import solve_ivp
 
 from dem.builder import ModelBuilder

@@ -62,7 +62,7 @@ def test_lattice_in_box_counts_and_centering():
         (lambda: lattice_positions((2, 0, 1), 1.0), "n_per_axis must be"),
         (lambda: lattice_positions(2.5, 1.0), "n_per_axis must be"),
         (lambda: lattice_positions(2, -1.0), "spacing must be"),
-        (lambda: lattice_positions(2, 1.0, origin=(0, 0)), "origin must be 3 finite numbers"),
+        (lambda: lattice_positions(2, 1.0, origin=(0, 0)), "origin.* 3 are required"),
         (lambda: lattice_in_box((0, 0, 0), (1, 1, 0), 0.1), "hi must be > lo"),
         (lambda: lattice_in_box((0, 0, 0), (1, 1, 1), 2.0), "larger than the box extent"),
     ],
@@ -128,11 +128,11 @@ def test_random_in_box_too_small_region():
     [
         (dict(radii=[[1e-3]]), "radii must be a 1-D array"),
         (dict(radii=[1e-3, -1e-3]), "radii must all be finite and > 0"),
-        (dict(lo=(0, 0)), "lo must be 3 finite numbers"),
+        (dict(lo=(0, 0)), "lo.* 3 are required"),
         (dict(hi=(1, 1, -1)), "hi must be > lo"),
         (dict(rng=None), "rng must be a numpy.random.Generator or an integer seed"),
         (dict(max_attempts_per_particle=0), "max_attempts_per_particle must be an integer >= 1"),
-        (dict(wall_gap=-1.0), "wall_gap must be a finite number >= 0"),
+        (dict(wall_gap=-1.0), "wall_gap = .*(must be >= 0|not finite)"),
     ],
 )
 def test_random_in_box_invalid(kwargs, fragment):
@@ -188,9 +188,9 @@ def test_random_in_cylinder_too_small_region():
     "kwargs, fragment",
     [
         (dict(center_xy=(0, 0, 0)), "center_xy must be 2 finite numbers"),
-        (dict(radius=0.0), "radius must be a finite number > 0"),
+        (dict(radius=0.0), "radius = 0 is not allowed; it must be > 0"),
         (dict(z_hi=-1.0), "z_hi must be > z_lo"),
-        (dict(wall_gap=float("nan")), "wall_gap must be a finite number >= 0"),
+        (dict(wall_gap=float("nan")), "wall_gap = .*(must be >= 0|not finite)"),
     ],
 )
 def test_random_in_cylinder_invalid(kwargs, fragment):

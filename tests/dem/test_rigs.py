@@ -94,7 +94,7 @@ def test_bin_heap_forms_inside_the_bin(device):
     res = run_rig(cfg, device)
     _check_mass_balance(res)
     _stages_recorded(res, ["fill", "settle", "tilt", "heap"])
-    mb, g = res["mass_balance"], cfg.geometry
+    mb = res["mass_balance"]
     assert res["info"]["left_in_bucket"] == 0
     assert mb["inside"] > 0.8 * mb["inserted"]
     k = res["kpis"]

@@ -1,6 +1,5 @@
 """Feature tests of dem.scene (TOML scene files, SceneError) and the `dem run` CLI."""
 
-import copy
 from pathlib import Path
 
 import numpy as np

@@ -5,7 +5,6 @@ interact, and removal is counted per world against each world's own domain."""
 import math
 
 import numpy as np
-import pytest
 
 from dem.builder import ModelBuilder
 from dem.diagnostics import contact_counts
