@@ -6,6 +6,7 @@ non-increase of a dissipative system. (Clump mass properties against independent
 integration are in test_clump.py.) Sweeps run as worlds of one model.
 """
 
+import logging
 import math
 
 import numpy as np
@@ -17,6 +18,14 @@ from dem.materials import Interaction, Material
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
 from dem.timestep import rayleigh_time
+
+_log = logging.getLogger(__name__)
+
+
+def _report(*parts):
+    """Measured values for the log (shown with pytest --log-level=INFO)."""
+    _log.info(" ".join(str(p) for p in parts))
+
 
 G = 9.81
 # the paper's pellet: R 5 mm, rho 3985 kg/m3, G 1e8 Pa, nu 0.25
@@ -140,7 +149,7 @@ def _check_incline(v1, v2, dt_span, angles):
     stick, slide = angles
     a_expected = G * (math.sin(slide) - MU_INCLINE * math.cos(slide))
     a_measured = (v2[1] - v1[1]) / dt_span
-    print("incline: stick velocities", v1[0], v2[0], "slide acceleration", a_measured, "expected", a_expected)
+    _report("incline: stick velocities", v1[0], v2[0], "slide acceleration", a_measured, "expected", a_expected)
     assert abs(a_measured / a_expected - 1) < 0.02, (a_measured, a_expected)
     assert abs(v2[0]) < 1e-4 and abs(v1[0]) < 1e-4, (v1[0], v2[0])
 
@@ -233,10 +242,10 @@ def test_rolling_friction_decelerates_at_five_sevenths_g_mu_r_and_stops(device, 
     ts, vs = np.array(ts), np.array(vs)
     sel = (ts > 0.2 * t_stop) & (ts < 0.8 * t_stop)
     decel = np.array([-np.polyfit(ts[sel], vs[sel, k], 1)[0] for k in range(len(mus))])
-    print("rolling friction: deceleration", decel, "expected", a, "rel", decel / a - 1)
+    _report("rolling friction: deceleration", decel, "expected", a, "rel", decel / a - 1)
     assert np.all(np.abs(decel / a - 1) < 0.03), (decel, a)
     t_zero = np.array([ts[np.argmax(vs[:, k] <= 0)] for k in range(len(mus))])
-    print("rolling friction: first stop at", t_zero / t_stop, "t_s")
+    _report("rolling friction: first stop at", t_zero / t_stop, "t_s")
     lo = 0.99 if cap_total else 0.9
     assert np.all(np.any(vs <= 0, axis=0)) and np.all((t_zero > lo * t_stop) & (t_zero < 1.01 * t_stop)), t_zero
     v_end = sim.state.velocities()
@@ -291,12 +300,12 @@ def test_torque_free_clump_conserves_energy_and_angular_momentum(device, integra
         sim.advance(99)
         sim.advance(1, record)
     assert sim.state.step == 10_000
-    print("torque-free clump: max energy deviation", e_dev, "max angular momentum deviation", l_dev)
+    _report("torque-free clump: max energy deviation", e_dev, "max angular momentum deviation", l_dev)
     assert np.all(e_dev < 1e-4), e_dev
     assert np.all(l_dev < 1e-4), l_dev
     # the motion is not trivial: in the body frame omega moves along its polhode, and near
     # the intermediate axis it flips over (Dzhanibekov): cos(omega_b(t), omega_b(0)) < 0
-    print("torque-free clump: min cos(omega_b(t), omega_b(0))", min_cos)
+    _report("torque-free clump: min cos(omega_b(t), omega_b(0))", min_cos)
     assert min_cos[0] < 0.9 and min_cos[1] < -0.9, min_cos
 
 
@@ -363,7 +372,7 @@ def test_dissipative_system_never_gains_energy(device):
         last[:] = np.where(free, e, last)
 
     sim.advance(8000, record)
-    print("dissipation: contact episodes per world", episodes, "contact-free checks", checks,
+    _report("dissipation: contact episodes per world", episodes, "contact-free checks", checks,
           "largest relative gain", worst, "E_end / E_start", last / e_start)
     assert np.all(episodes >= 3) and np.all(checks > 1000), (episodes, checks)
     assert np.all(last < 0.99 * e_start)  # energy was actually dissipated

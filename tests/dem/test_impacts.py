@@ -33,6 +33,7 @@ default; with coulomb_spring_only=True the damping exceeds the cap early in a co
 and adds 7-9 % friction impulse for e = 0.5 (a test documents that option).
 """
 
+import logging
 import math
 
 import numpy as np
@@ -43,6 +44,14 @@ from dem.diagnostics import contact_counts
 from dem.materials import Interaction, Material
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
+
+_log = logging.getLogger(__name__)
+
+
+def _report(*parts):
+    """Measured values for the log (shown with pytest --log-level=INFO)."""
+    _log.info(" ".join(str(p) for p in parts))
+
 
 TOL_HERTZ = 0.01  # peak force, peak overlap, contact duration
 TOL_COR = 0.02  # restitution coefficients, velocities, angles
@@ -340,7 +349,7 @@ def test_case4_oblique_impact_gross_sliding(device):
     w_theory = 2.5 * mu * (1 + e) * V * np.cos(th) / R
     k50 = list(angles).index(50.0)
     assert abs(et_theory[k50] - 0.847) < 5e-4 and abs(w_theory[k50] - 457) < 0.5
-    print("case 4: angle, e_t, e_t theory, omega', omega' theory:",
+    _report("case 4: angle, e_t, e_t theory, omega', omega' theory:",
           np.column_stack([angles, et, et_theory, w[:, 1], w_theory]).round(5).tolist())
     assert np.all(np.abs(et / et_theory - 1) < TOL_COR), et
     assert np.all(np.abs(w[:, 1] / w_theory - 1) < TOL_COR), w[:, 1]
@@ -399,7 +408,7 @@ def test_case5_normalised_recoil_angle_sliding_regime(device):
     """
     psi1 = np.array([9.0, 10.0, 14.0, 20.0, 30.0])
     psi2, en = _case5_sweep(device, psi1)
-    print("case 5: psi1, psi2, psi1 - 7:", np.column_stack([psi1, psi2, psi1 - 7]).round(5).tolist())
+    _report("case 5: psi1, psi2, psi1 - 7:", np.column_stack([psi1, psi2, psi1 - 7]).round(5).tolist())
     assert np.all(np.abs(psi2 / (psi1 - 7) - 1) < TOL_COR), psi2
     assert np.all(np.abs(en - 1) < TOL_COR)
 
@@ -410,7 +419,7 @@ def test_case5_recoil_angle_within_coulomb_bounds(device):
     elastic tangential rebound cannot exceed the incident slip, psi2 >= -psi1 and psi2 <= psi1."""
     psi1 = np.array([1.0, 2.0, 4.0, 6.0, 7.0])
     psi2, en = _case5_sweep(device, psi1)
-    print("case 5 (micro-slip): psi1, psi2:", np.column_stack([psi1, psi2]).round(5).tolist())
+    _report("case 5 (micro-slip): psi1, psi2:", np.column_stack([psi1, psi2]).round(5).tolist())
     slack = 2e-2
     assert np.all(psi2 >= psi1 - 7 - slack) and np.all(psi2 >= -psi1 - slack) and np.all(psi2 <= psi1 + slack), psi2
     assert np.all(np.abs(en - 1) < TOL_COR)
@@ -520,7 +529,7 @@ def test_case8_unequal_spheres_conserve_momentum_and_angular_momentum(device):
     transferred = inertia[0] * np.abs(r["w"][:, 0, 2] - omegas)  # spin angular momentum exchanged
     assert np.all(transferred > 0)
     drift = np.abs(l1[:, :, 2] - l0[:, :, 2])
-    print("case 8: per-sphere angular momentum drift about P / transferred:", (drift[:, 0] / transferred).round(6).tolist())
+    _report("case 8: per-sphere angular momentum drift about P / transferred:", (drift[:, 0] / transferred).round(6).tolist())
     assert np.all(drift < 2e-3 * transferred[:, None]), (drift, transferred)
 
 

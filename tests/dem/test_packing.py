@@ -13,6 +13,7 @@ of points (spacing D/20.3, incommensurate with any lattice, 2 million points): a
 sphere centre is closer than R (monodisperse spheres; overlap volumes count once).
 """
 
+import logging
 import math
 
 import numpy as np
@@ -22,6 +23,14 @@ from dem.builder import ModelBuilder
 from dem.diagnostics import kinetic_energy
 from dem.materials import Interaction, Material
 from dem.simulation import Simulation
+
+_log = logging.getLogger(__name__)
+
+
+def _report(*parts):
+    """Measured values for the log (shown with pytest --log-level=INFO)."""
+    _log.info(" ".join(str(p) for p in parts))
+
 
 G = 9.81
 R = 5e-3
@@ -96,6 +105,6 @@ def test_poured_spheres_settle_to_random_packing_fraction(device):
     hi = (L - 3 * D, L - 3 * D, z_top - 2 * D)
     assert hi[2] - lo[2] > 4 * D  # a deep enough bed
     phi, n_pts = solid_fraction(x, lo, hi, H_SAMPLE)
-    print(f"packing: {len(x)} spheres settled after {sim.state.step} steps (KE {ke:.2e} m g R), "
+    _report(f"packing: {len(x)} spheres settled after {sim.state.step} steps (KE {ke:.2e} m g R), "
           f"bed top {z_top / D:.2f} D, interior box {np.subtract(hi, lo) / D} D, {n_pts} points: phi = {phi:.4f}")
     assert 0.55 <= phi <= 0.64, phi
