@@ -32,6 +32,19 @@ _DEGENERATE_AREA = 1e-14
 _STL_DTYPE = np.dtype([("normal", "<f4", (3,)), ("v", "<f4", (3, 3)), ("attr", "<u2")])
 
 
+def _coordinates(name: str, lineno: int, raw: str, tokens) -> list[float]:
+    """Three finite coordinates from a vertex line's tokens, or a ValueError naming the line."""
+    try:
+        xyz = [float(t) for t in tokens]
+    except ValueError:
+        raise ValueError(
+            f"{name}: line {lineno}: malformed vertex line {raw.strip()!r} (coordinates must be numbers)"
+        ) from None
+    if not all(math.isfinite(c) for c in xyz):
+        raise ValueError(f"{name}: line {lineno}: non-finite vertex coordinates")
+    return xyz
+
+
 def _stl_is_binary(data: bytes) -> bool:
     """Binary if the size matches ``84 + 50 * T`` for the count stored at byte 80."""
     if len(data) < 84:
@@ -63,16 +76,7 @@ def _read_stl_ascii(text: str, name: str) -> np.ndarray:
                     f"{name}: line {lineno}: malformed vertex line {raw.strip()!r} "
                     "(expected 'vertex x y z')"
                 )
-            try:
-                xyz = [float(t) for t in tok[1:]]
-            except ValueError:
-                raise ValueError(
-                    f"{name}: line {lineno}: malformed vertex line {raw.strip()!r} "
-                    "(coordinates must be numbers)"
-                ) from None
-            if not all(math.isfinite(c) for c in xyz):
-                raise ValueError(f"{name}: line {lineno}: non-finite vertex coordinates")
-            corners.append(xyz)
+            corners.append(_coordinates(name, lineno, raw, tok[1:]))
             in_loop += 1
         elif key == "outer":
             in_loop = 0
@@ -134,16 +138,7 @@ def _read_obj(text: str, name: str) -> tuple[np.ndarray, np.ndarray]:
                     f"{name}: line {lineno}: malformed vertex line {raw.strip()!r} "
                     "(expected 'v x y z [w]' or 'v x y z r g b')"
                 )
-            try:
-                xyz = [float(t) for t in tok[1:4]]
-            except ValueError:
-                raise ValueError(
-                    f"{name}: line {lineno}: malformed vertex line {raw.strip()!r} "
-                    "(coordinates must be numbers)"
-                ) from None
-            if not all(math.isfinite(c) for c in xyz):
-                raise ValueError(f"{name}: line {lineno}: non-finite vertex coordinates")
-            verts.append(xyz)
+            verts.append(_coordinates(name, lineno, raw, tok[1:4]))
         elif key == "f":
             if len(tok) < 4:
                 raise ValueError(
