@@ -1,10 +1,14 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh tests|bench|all
-# Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_tests.log.
-# Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T8, TW, TT, PYTEST_ARGS.
+#   bash bench/gpu_run.sh bench|rigs|tests|all
+# bench: settle-box N=1e6, 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
+# tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
+# Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
+# Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine).
+# Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T8, TW, TR, RIGS,
+# RIG_CAP, TT, PYTEST_ARGS.
 set -uo pipefail
-export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1
+export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache}
 OUT=${OUT:-/tmp/out}
 mkdir -p "$OUT"
 what=${1:-all}
@@ -14,10 +18,20 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     timeout ${T1:-150} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000}
     timeout ${T8:-150} python3 bench/settle_box.py --device cuda:0 --n 8000000 --steps ${STEPS8:-2000}
     for w in ${WORLDS:-1 16 128 512}; do
-      timeout ${TW:-60} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds $w --steps ${STEPSW:-2000} --vary-friction
+      timeout ${TW:-45} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds $w --steps ${STEPSW:-2000} --vary-friction
     done
-  } 2>&1 | grep -v "Warp CUDA warning" | tee "$OUT/gpu_bench.log"
+  } 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_bench.log"
+fi
+if [ "$what" = rigs ] || [ "$what" = all ]; then
+  for r in ${RIGS:-ledge bulk_density bin bin_mixture}; do
+    timeout ${TR:-140} python3 bench/rigs.py --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
+  done 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
 fi
 if [ "$what" = tests ] || [ "$what" = all ]; then
-  timeout ${TT:-240} python3 -m pytest -q -p no:cacheprovider tests ${PYTEST_ARGS:-} 2>&1 | tee "$OUT/gpu_tests.log" | tail -25
+  timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k "not cuda" ${PYTEST_ARGS:-} \
+    > "$OUT/gpu_tests_cpu.log" 2>&1 &
+  timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} \
+    > "$OUT/gpu_tests_cuda.log" 2>&1
+  wait
+  tail -n 8 "$OUT/gpu_tests_cpu.log" "$OUT/gpu_tests_cuda.log"
 fi

@@ -41,14 +41,18 @@ def check_nonnegative(name: str, value) -> float:
 
 
 def check_range(name: str, value, lo: float, hi: float, *, lo_open: bool = False, hi_open: bool = False) -> float:
-    """Return ``value`` if it lies in the interval from ``lo`` to ``hi``."""
+    """Return ``value`` if it lies in the interval from ``lo`` to ``hi`` (either may be infinite)."""
     v = check_finite(name, value)
     below = v <= lo if lo_open else v < lo
     above = v >= hi if hi_open else v > hi
     if below or above:
-        left = "(" if lo_open else "["
-        right = ")" if hi_open else "]"
-        raise ValueError(f"{name} = {_fmt(value)} is not allowed; it must lie in {left}{lo:g}, {hi:g}{right}")
+        if math.isinf(hi):
+            allowed = f"be {'>' if lo_open else '>='} {lo:g}"
+        elif math.isinf(lo):
+            allowed = f"be {'<' if hi_open else '<='} {hi:g}"
+        else:
+            allowed = f"lie in {'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+        raise ValueError(f"{name} = {_fmt(value)} is not allowed; it must {allowed}")
     return v
 
 

@@ -11,6 +11,7 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
+from ..validation import check_range
 from .psd import SieveClasses
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "paper"
@@ -34,16 +35,16 @@ def read_toml(path) -> dict:
 
 
 def _num(where, v, lo=None, hi=None, lo_open=False, integer=False):
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{where} = {v!r} is not allowed; a finite number is required")
-    if integer and int(v) != v:
-        raise ConfigError(f"{where} = {v!r} is not allowed; an integer is required")
-    if lo is not None and (v < lo or (lo_open and v == lo)):
-        raise ConfigError(f"{where} = {v!r} is not allowed; it must be {'>' if lo_open else '>='} {lo}"
-                          + (f" and <= {hi}" if hi is not None else ""))
-    if hi is not None and v > hi:
-        raise ConfigError(f"{where} = {v!r} is not allowed; it must be <= {hi}")
-    return int(v) if integer else float(v)
+    """A number of a data file, checked by :mod:`dem.validation` and raised as :class:`ConfigError`."""
+    try:
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ValueError(f"{where} = {v!r} is not allowed; a finite number is required")
+        x = check_range(where, v, -math.inf if lo is None else lo, math.inf if hi is None else hi, lo_open=lo_open)
+        if integer and int(x) != x:
+            raise ValueError(f"{where} = {v!r} is not allowed; an integer is required")
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    return int(x) if integer else x
 
 
 def _pos(where, v):
