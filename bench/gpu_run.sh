@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh bench|rigs|tests|all
+#   bash bench/gpu_run.sh bench|rigs|tests|late|all
 # bench: settle-box N=1e6, 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -22,14 +22,18 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     done
   } 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_bench.log"
 fi
-if [ "$what" = rigs ] || [ "$what" = all ]; then
-  for r in ${RIGS:-ledge bulk_density bin bin_mixture}; do
-    timeout ${TR:-140} python3 bench/rigs.py --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
-  done 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
-fi
-if [ "$what" = tests ] || [ "$what" = all ]; then
+# "late" (rigs and tests in one call): the tests that run on the CPU start in the background
+# while the rigs run on the GPU; the cuda tests follow the rigs.
+if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
   timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k "not cuda" ${PYTEST_ARGS:-} \
     > "$OUT/gpu_tests_cpu.log" 2>&1 &
+fi
+if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
+  for r in ${RIGS:-ledge bulk_density bin bin_mixture}; do
+    timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
+  done 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
+fi
+if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
   timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} \
     > "$OUT/gpu_tests_cuda.log" 2>&1
   wait
