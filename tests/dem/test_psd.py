@@ -87,6 +87,18 @@ def test_bad_rig_scene_values_name_the_key(data, msg):
         rig_config_from_dict(data)
 
 
+@pytest.mark.parametrize("data, msg", [
+    ({"rig": {"type": "ledge", "coarse": 25}}, r"rig\.coarse = 25 is not allowed; it must lie in \[0\.1, 20\]"),
+    ({"rig": {"type": "ledge", "seed": 1.5}}, r"rig\.seed = 1\.5 is not allowed; an integer is required"),
+    ({"rig": {"type": "ledge", "seed": -2}}, r"rig\.seed = -2 is not allowed; it must be >= 0"),
+    ({"rig": {"type": "ledge"}, "output": {"interval_s": 0}}, r"output\.interval = 0 is not allowed; it must be > 0"),
+    ({"rig": {"type": "ledge"}, "output": {"interval_s": "often"}}, r"output\.interval = 'often' is not allowed; a finite number"),
+])
+def test_bad_rig_scene_values_state_the_allowed_range(data, msg):
+    with pytest.raises(ConfigError, match=msg):
+        rig_config_from_dict(data)
+
+
 def test_geometry_override_converts_mm():
     cfg = rig_config_from_dict({"rig": {"type": "ledge"}, "geometry": {"length_mm": 250.0}})
     assert cfg.geometry.length == 0.25 and cfg.geometry.width == pytest.approx(0.14)
