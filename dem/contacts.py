@@ -122,31 +122,58 @@ def _schedule_weights(times: wp.array(dtype=real), s0: int, n: int, s: int, t: r
     return span, active
 
 
-@wp.kernel
-def wall_poses(wa: Walls, t: real):
-    """Displacement, rotation, velocity and angular velocity of every wall at time t."""
-    k = wp.tid()
+@wp.func
+def _wall_motion(wa: Walls, k: int, t: real):
+    """Displacement, velocity, rotation angle and rate of wall k at time t, and the bound
+    of the distance its points have travelled since t = 0 (translation path plus
+    rotation path times the wall's extent)."""
     d = vec3(real(0.0), real(0.0), real(0.0))
     v = vec3(real(0.0), real(0.0), real(0.0))
+    path = real(0.0)
     s0 = wa.tr_start[k]
     n = wa.tr_count[k]
     for s in range(s0, s0 + n):
         span, active = _schedule_weights(wa.tr_t, s0, n, s, t)
         d += wa.tr_v[s] * span
         v += wa.tr_v[s] * active
+        path += wp.length(wa.tr_v[s]) * span
     angle = real(0.0)
     om = real(0.0)
+    turned = real(0.0)
     s0 = wa.rot_start[k]
     n = wa.rot_count[k]
     for s in range(s0, s0 + n):
         span, active = _schedule_weights(wa.rot_t, s0, n, s, t)
         angle += wa.rot_w[s] * span
         om += wa.rot_w[s] * active
+        turned += wp.abs(wa.rot_w[s]) * span
+    path += turned * wp.max(wa.extent[k], real(0.0))
+    return d, v, angle, om, path
+
+
+@wp.kernel
+def wall_poses(wa: Walls, t: real):
+    """Displacement, rotation, velocity and angular velocity of every wall at time t."""
+    k = wp.tid()
+    d, v, angle, om, path = _wall_motion(wa, k, t)
     ax = wa.axis[k]
     wa.disp[k] = d
     wa.rot[k] = wp.quat_from_axis_angle(ax, angle)
     wa.vel[k] = v
     wa.omega[k] = ax * om
+    wa.path[k] = path
+
+
+@wp.kernel
+def wall_drift_flag(wa: Walls, t: real, half_skin: real, flags: wp.array(dtype=wp.int32)):
+    """Ask for new wall-candidate lists (flags[0] = 1) once a moving wall may have
+    travelled more than half the skin at time t since the lists were built; with the
+    spheres' own half-skin test no contact can be missed."""
+    k = wp.tid()
+    if wa.moving[k] != 0:
+        d, v, angle, om, path = _wall_motion(wa, k, t)
+        if path - wa.path_ref[k] > half_skin:
+            flags[0] = 1
 
 
 @wp.func
@@ -331,7 +358,8 @@ def wall_candidates(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls, hist: WallHistory, skin: real,
     dt: real, opt: ContactOptions, loads: Loads, cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
 ):
-    """Walls of its world within radius + skin of each sphere (moving walls always);
+    """Walls of its world within radius + skin of each sphere (at their current pose;
+    :func:`wall_drift_flag` renews the lists before a moving wall has gone half the skin);
     ncand = -1 when there are more than MAXCAND (then every wall is checked)."""
     s = wp.tid()
     world = sp.world[s]
@@ -340,8 +368,10 @@ def wall_candidates(
     k0 = wa.world_start[world]
     if kin.body_active[sp.body[s]] != 0:
         for k in range(k0, k0 + wa.world_count[world]):
-            near = wa.moving[k]
-            if near == 0:
+            near = int(0)
+            if wa.moving[k] != 0 and wa.extent[k] < real(0.0) and wa.rot_count[k] > 0:
+                near = 1  # a turning unbounded plane: no travel bound, always a candidate
+            else:
                 near = _contacts_with_wall(s, k, r + skin, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads)
             if near > 0:
                 if n < MAXCAND:

@@ -89,6 +89,7 @@ class Walls:
     triangle_start: wp.array(dtype=wp.int32)
     pivot: wp.array(dtype=vec3)
     axis: wp.array(dtype=vec3)
+    extent: wp.array(dtype=real)  # bound of |p - pivot| over the wall's points; -1 if unbounded (plane)
     tr_start: wp.array(dtype=wp.int32)
     tr_count: wp.array(dtype=wp.int32)
     tr_t: wp.array(dtype=real)
@@ -102,6 +103,10 @@ class Walls:
     rot: wp.array(dtype=quat)
     vel: wp.array(dtype=vec3)
     omega: wp.array(dtype=vec3)
+    # bound of the distance any point of the wall has travelled since t = 0 (path length of
+    # the schedules: monotonic in t), now and when the wall-candidate lists were built
+    path: wp.array(dtype=real)
+    path_ref: wp.array(dtype=real)
     # per-world ranges (walls are sorted by world)
     world_start: wp.array(dtype=wp.int32)
     world_count: wp.array(dtype=wp.int32)

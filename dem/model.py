@@ -19,6 +19,22 @@ def _arr(data, dtype, device):
     return wp.array(np.ascontiguousarray(data), dtype=dtype, device=device)
 
 
+def _wall_extent(w) -> float:
+    """Largest distance from the wall's rotation pivot to a point of the wall (m); -1 for
+    an unbounded plane."""
+    arm = float(np.linalg.norm(np.asarray(w.center, float) - np.asarray(w.motion.pivot, float)))
+    size = np.asarray(w.size, float)
+    if w.kind == "plane":
+        return -1.0
+    if w.kind == "rect":
+        return arm + float(np.hypot(size[0], size[1]))
+    if w.kind == "box":
+        return arm + float(np.linalg.norm(size))
+    if w.kind == "cylinder":
+        return arm + float(np.hypot(size[0], size[1]))
+    return float(np.max(np.linalg.norm(np.asarray(w.vertices, float) - np.asarray(w.motion.pivot, float), axis=1)))
+
+
 class Model:
     """Static simulation data on ``device``; see :class:`dem.builder.ModelBuilder`."""
 
@@ -158,6 +174,7 @@ class Model:
         # motions
         wa.pivot = _arr(np.array([w.motion.pivot for w in specs], float).reshape(n, 3), vec3, dev)
         wa.axis = _arr(np.array([w.motion.axis for w in specs], float).reshape(n, 3), vec3, dev)
+        wa.extent = _arr(np.array([_wall_extent(w) for w in specs], float), real, dev)
         tr_count = np.array([len(w.motion.translation) for w in specs], np.int32)
         rot_count = np.array([len(w.motion.rotation) for w in specs], np.int32)
         wa.tr_count = _arr(tr_count, wp.int32, dev)
@@ -174,6 +191,8 @@ class Model:
         wa.rot = _arr(np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), quat, dev)
         wa.vel = wp.zeros(n, dtype=vec3, device=dev)
         wa.omega = wp.zeros(n, dtype=vec3, device=dev)
+        wa.path = wp.zeros(n, dtype=real, device=dev)
+        wa.path_ref = wp.zeros(n, dtype=real, device=dev)
         worlds = np.array([w.world for w in specs], np.int32)
         count = np.bincount(worlds, minlength=self.n_worlds).astype(np.int32)
         wa.world_count = _arr(count, wp.int32, dev)

@@ -138,6 +138,8 @@ class Solver:
         self.pairs.rebuild(state)
         if m.n_walls and m.n_spheres:
             self.update_walls(state.time)
+            if m.has_moving_walls:
+                wp.copy(m.walls.path_ref, m.walls.path)
             wp.launch(contacts.wall_candidates, m.n_spheres,
                       inputs=[state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
                               self.contact_options, state.loads, self.wall_cand, self.wall_ncand], device=m.device)
@@ -202,6 +204,10 @@ class Solver:
                                 [m.bodies, state_out.loads, self.gravity, dt, state_out.kin])
             self._forces_valid = True
         self.pairs.needs_rebuild(state_out, self._flags, self._cache)
+        if m.n_walls and m.has_moving_walls:
+            # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
+            wp.launch(contacts.wall_drift_flag, m.n_walls,
+                      inputs=[m.walls, state_in.time + 2.0 * dt, 0.5 * self.pairs.skin, self._flags], device=m.device)
         state_out.time = state_in.time + dt
         state_out.step = state_in.step + 1
         flags = self._flags.numpy()

@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from dem.builder import ModelBuilder
 from dem.materials import Interaction, Material, effective_youngs
@@ -198,6 +199,38 @@ def test_door_schedule_starts_at_t0(device):
     assert first_move[0] > t0 / dt  # nothing moves before t0
     assert max(disp_err) < 1e-12
     np.testing.assert_allclose(door.transform([[0.0, 0.0, 0.0]], 0.05), [[v * (0.05 - t0), 0.0, 0.0]], atol=1e-15)
+
+
+def test_swinging_rect_reaches_spheres_outside_the_skin(device):
+    """A rectangle hinged at one edge swings at omega towards three resting spheres that
+    start farther than radius + skin from it (so they are no wall candidates at first).
+    Sphere i at distance rho_i from the hinge line and x_i in front of the rest plane is
+    touched once x_i cos(theta) - rho_i sin(theta) < R, theta = omega (t - t0); the
+    candidate lists must be renewed as the wall travels, so that each sphere first moves
+    one step after that pose, as for a sliding door."""
+    omega, t0 = 2.0, 0.002
+    b, p, s = builder((0.0, 0.0, 0.0))
+    w = b.add_world()
+    rho = np.array([0.03, 0.06, 0.09])
+    x = np.array([R + 0.004, R + 0.006, R + 0.009])
+    hinge_y = -0.05
+    b.add_spheres(w, [[xi, hinge_y + ri, 0.0] for xi, ri in zip(x, rho)], R, p)
+    swing = Motion(rotation=[(t0, -omega)], pivot=(0.0, hinge_y, 0.0), axis=(0.0, 0.0, 1.0))
+    b.add_rect(w, (0.0, 0.0, 0.0), (0, 1, 0), (0, 0, 1), 0.05, 0.02, s, motion=swing)
+    sim = Simulation(*b.finalize(device))
+    dt = sim.dt
+    assert np.all(x - R > sim.solver.pairs.skin)
+    theta = np.array([brentq(lambda th, xi=xi, ri=ri: xi * math.cos(th) - ri * math.sin(th) - R, 0.0, 1.0)
+                      for xi, ri in zip(x, rho)])
+    n_pred = np.floor((t0 + theta / omega) / dt).astype(int) + 1  # first pose past the touching angle
+    first_move = np.full(3, -1)
+
+    def record(state):
+        moving = np.linalg.norm(state.velocities(), axis=1) > 0
+        first_move[(first_move < 0) & moving] = state.step
+
+    sim.advance(int(n_pred.max()) + 20, record)
+    assert np.all(np.abs(first_move - (n_pred + 1)) <= 1), (first_move, n_pred + 1)
 
 
 def test_turntable_rolls_the_sphere_at_two_sevenths(device):
