@@ -7,7 +7,8 @@
 #   1. carry [".xa"]: mkdir -p /tmp/keep && cp .xa/wpart00 /tmp/keep/
 #   2. carry [".xb"]: cat /tmp/keep/wpart00 .xb/wpart01 > /tmp/w.tar.xz && mkdir -p /tmp/site &&
 #      python3 -c "import lzma,tarfile; tarfile.open(fileobj=lzma.open('/tmp/w.tar.xz')).extractall('/tmp/site')" &&
-#      bash bench/gpu_run.sh all
+#      bash bench/gpu_run.sh bench
+#   3. (warm machine, no carry): bash bench/gpu_run.sh late
 set -euo pipefail
 VERSION=${WARP_VERSION:-1.19.0}
 root=$(git rev-parse --show-toplevel)
