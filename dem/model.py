@@ -26,12 +26,10 @@ def _wall_extent(w) -> float:
     size = np.asarray(w.size, float)
     if w.kind == "plane":
         return -1.0
-    if w.kind == "rect":
+    if w.kind in ("rect", "cylinder"):  # half extents (u, v), or (radius, half height)
         return arm + float(np.hypot(size[0], size[1]))
     if w.kind == "box":
         return arm + float(np.linalg.norm(size))
-    if w.kind == "cylinder":
-        return arm + float(np.hypot(size[0], size[1]))
     return float(np.max(np.linalg.norm(np.asarray(w.vertices, float) - np.asarray(w.motion.pivot, float), axis=1)))
 
 
