@@ -4,13 +4,16 @@
 # bench: settle-box N=1e6, 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
-# Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine).
+# Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
+# a carried .wcache/ (bench/aot_cuda.py) seeds it.
 # Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T8, TW, TR, RIGS,
 # RIG_CAP, TT, PYTEST_ARGS.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache}
 OUT=${OUT:-/tmp/out}
-mkdir -p "$OUT"
+mkdir -p "$OUT" "$WARP_CACHE_PATH"
+# Kernels compiled here ahead of time (bench/aot_cuda.py --out .wcache), when carried.
+[ -d .wcache ] && cp -rn .wcache/. "$WARP_CACHE_PATH/"
 what=${1:-all}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu_card.txt"
 if [ "$what" = bench ] || [ "$what" = all ]; then

@@ -3,9 +3,10 @@
 # start-up of device time): unpack the wheel, drop its examples and tests, pack the
 # package as tar.xz (about 99 MB) and split it into the ignored folders .xa/ .xb/.
 #   bash bench/stage_warp_xz.sh                 # from the project's root (takes ~3 min)
+# Optionally compile the kernels here first: python bench/aot_cuda.py --out .wcache (35 s).
 # On the device machine, two calls back to back:
 #   1. carry [".xa"]: mkdir -p /tmp/keep && cp .xa/wpart00 /tmp/keep/
-#   2. carry [".xb"]: cat /tmp/keep/wpart00 .xb/wpart01 > /tmp/w.tar.xz && mkdir -p /tmp/site &&
+#   2. carry [".xb", ".wcache"]: cat /tmp/keep/wpart00 .xb/wpart01 > /tmp/w.tar.xz && mkdir -p /tmp/site &&
 #      python3 -c "import lzma,tarfile; tarfile.open(fileobj=lzma.open('/tmp/w.tar.xz')).extractall('/tmp/site')" &&
 #      bash bench/gpu_run.sh bench
 #   3. (warm machine, no carry): bash bench/gpu_run.sh late
