@@ -18,12 +18,16 @@ what=${1:-all}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu_card.txt"
 if [ "$what" = bench ] || [ "$what" = all ]; then
   {
-    timeout ${T1:-150} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000}
-    timeout ${T8:-150} python3 bench/settle_box.py --device cuda:0 --n 8000000 --steps ${STEPS8:-2000}
+    one=$(timeout ${T1:-140} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} 2>&1)
+    echo "$one"
+    # N=8e6: as many of the 5000 steps as fit in T8 (less ~60 s of set-up) at the N=1e6 speed.
+    psps=$(echo "$one" | grep -o 'psps=[0-9.e+]*' | tail -n1 | sed 's/psps=//')
+    steps8=${STEPS8:-$(python3 -c "print(max(500, min(5000, int(float('${psps:-1e8}') * (${T8:-160} - 60) / 8e6 / 100) * 100)))")}
+    timeout ${T8:-160} python3 bench/settle_box.py --device cuda:0 --n 8000000 --steps $steps8
     for w in ${WORLDS:-1 16 128 512}; do
-      timeout ${TW:-45} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds $w --steps ${STEPSW:-2000} --vary-friction
+      timeout $((${TW:-30} + w / 10)) python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds $w --steps ${STEPSW:-2000} --vary-friction
     done
-  } 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_bench.log"
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_bench.log"
 fi
 # "late" (rigs and tests in one call): the tests that run on the CPU start in the background
 # while the rigs run on the GPU; the cuda tests follow the rigs.
@@ -34,7 +38,7 @@ fi
 if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
   for r in ${RIGS:-ledge bulk_density bin bin_mixture}; do
     timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
-  done 2>&1 | grep -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
+  done 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
 fi
 if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
   timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} \
