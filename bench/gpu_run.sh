@@ -29,20 +29,19 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     done
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_bench.log"
 fi
-# "late" (rigs and tests in one call): the tests that run on the CPU start in the background
-# while the rigs run on the GPU; the cuda tests follow the rigs.
+# "late" (tests and rigs in one call): the tests that run on the CPU start in the background
+# while the cuda tests run on the GPU; the rigs follow, alone on the GPU, so that their
+# timings are not shared with the tests.
 if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
   timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k "not cuda" ${PYTEST_ARGS:-} \
     > "$OUT/gpu_tests_cpu.log" 2>&1 &
-fi
-if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
-  for r in ${RIGS:-ledge bulk_density bin bin_mixture}; do
-    timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
-  done 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
-fi
-if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
-  timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} \
+  timeout ${TT:-480} python3 -m pytest -q -p no:cacheprovider tests -k cuda --durations=10 ${PYTEST_ARGS:-} \
     > "$OUT/gpu_tests_cuda.log" 2>&1
   wait
-  tail -n 8 "$OUT/gpu_tests_cpu.log" "$OUT/gpu_tests_cuda.log"
+  tail -n 14 "$OUT/gpu_tests_cpu.log" "$OUT/gpu_tests_cuda.log"
+fi
+if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
+  for r in ${RIGS:-ledge bin bulk_density bin_mixture}; do
+    timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
+  done 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
 fi
