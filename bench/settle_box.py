@@ -3,6 +3,7 @@
     python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W]
 
 Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
+(float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the line says which.)
 """
 
 import argparse
@@ -15,6 +16,7 @@ import warp as wp
 from dem.builder import ModelBuilder
 from dem.diagnostics import contact_counts, kinetic_energy
 from dem.materials import Interaction, Material
+from dem.precision import PRECISION
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
 
@@ -81,7 +83,7 @@ def main():
     print(
         f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'} device={args.device} N={args.n} "
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
-        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f}"
+        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION}"
     )
 
 
