@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
 #   bash bench/gpu_run.sh bench|rigs|tests|late|all
-# bench: settle-box N=1e6 (float64, then float32), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
+# bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
 # Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
@@ -21,6 +21,7 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     one=$(timeout ${T1:-140} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} 2>&1)
     echo "$one"
     SEGCAL_DEM_PRECISION=float32 timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000}
+    timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} --block-dim 128
     # N=8e6: as many of the 5000 steps as fit in T8 (less ~60 s of set-up) at the N=1e6 speed.
     psps=$(echo "$one" | grep -o 'psps=[0-9.e+]*' | tail -n1 | sed 's/psps=//')
     steps8=${STEPS8:-$(python3 -c "print(max(500, min(5000, int(float('${psps:-1e8}') * (${T8:-160} - 60) / 8e6 / 100) * 100)))")}

@@ -60,6 +60,7 @@ def main():
     ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--worlds", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=20)
+    ap.add_argument("--block-dim", type=int, default=256, help="CUDA threads per block (SolverOptions.block_dim)")
     ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -70,7 +71,7 @@ def main():
         rng = np.random.default_rng(7)
         frictions = list(zip(rng.uniform(0.2, 0.9, args.worlds), rng.uniform(0.0, 0.5, args.worlds)))
     model, state = build(args.n, args.worlds, args.device, frictions=frictions)
-    sim = Simulation(model, state, SolverOptions(dt=2e-5))
+    sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim))
     sim.advance(args.warmup)
     wp.synchronize_device(model.device)
     t0 = time.perf_counter()
@@ -83,7 +84,7 @@ def main():
     print(
         f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'} device={args.device} N={args.n} "
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
-        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION}"
+        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim}"
     )
 
 

@@ -24,10 +24,13 @@ class LaunchCache:
     the engine issues the same few launches again and again with the same arrays,
     so each launch is recorded once per distinct argument tuple (arrays and
     structs compared by identity, scalars by value) and replayed afterwards.
+    ``block_dim`` (threads per block) applies on CUDA devices only: on the CPU a
+    different block size would only compile the module again.
     """
 
-    def __init__(self, device):
+    def __init__(self, device, block_dim: int = 256):
         self.device = device
+        self._block = {"block_dim": block_dim} if device.is_cuda else {}
         self._cmds: dict = {}
 
     @staticmethod
@@ -38,7 +41,7 @@ class LaunchCache:
         key = (kernel.key, dim, self._signature(inputs))
         hit = self._cmds.get(key)
         if hit is None:
-            hit = (wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True), inputs)
+            hit = (wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True, **self._block), inputs)
             self._cmds[key] = hit  # the inputs stay referenced so that their ids stay unique
         hit[0].launch()
 

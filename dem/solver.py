@@ -56,6 +56,10 @@ class SolverOptions:
         Neighbour-list skin (m); default 0.4 of the smallest sphere radius.
     cell_size : float, optional
         Grid cell edge (m); default median diameter + skin.
+    block_dim : int
+        CUDA threads per block of the contact and integration kernels (a multiple of 32
+        from 32 to 1024; default 256). A tuning knob for the GPU: results do not depend on
+        it, and the CPU ignores it.
     """
 
     dt: float | None = None
@@ -69,6 +73,7 @@ class SolverOptions:
     kr_factor: float = 2.25
     skin: float | None = None
     cell_size: float | None = None
+    block_dim: int = 256
 
     def __post_init__(self):
         if self.dt is not None:
@@ -81,6 +86,8 @@ class SolverOptions:
             check_positive("skin", self.skin)
         if self.cell_size is not None:
             check_positive("cell_size", self.cell_size)
+        if not isinstance(self.block_dim, int) or self.block_dim % 32 or not 32 <= self.block_dim <= 1024:
+            raise ValueError(f"block_dim = {self.block_dim!r} is not allowed; use a multiple of 32 from 32 to 1024")
 
 
 class Solver:
@@ -123,7 +130,7 @@ class Solver:
         self._flags_init = wp.array([0, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
         self._rebuild = True
         self._forces_valid = False
-        self._cache = LaunchCache(dev)
+        self._cache = LaunchCache(dev, block_dim=opt.block_dim)
 
     # ---------------------------------------------------------------- stages
     def update_walls(self, t: float):
