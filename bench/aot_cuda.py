@@ -82,6 +82,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", required=True, help="kernel cache folder to fill")
     parser.add_argument("--arch", type=int, default=90, help="CUDA compute capability (90: H100/H200)")
+    parser.add_argument("--block-dims", default="256,128",
+                        help="threads per block to compile for (comma-separated; SolverOptions.block_dim)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     wp.config.quiet = True
@@ -91,19 +93,23 @@ def main() -> None:
         importlib.import_module(name)
     from warp._src.context import user_modules
 
+    block_dims = [int(v) for v in args.block_dims.split(",")]
     for module in list(user_modules.values()):
         if not module.kernels:
             continue
-        for use_ptx in (False, True):
-            t0 = time.perf_counter()
-            paths = wp.compile_aot_module(module, arch=args.arch, use_ptx=use_ptx)
-            log.info("%-24s %-5s %6.1f s  %s", module.name, "ptx" if use_ptx else "cubin",
-                     time.perf_counter() - t0, paths[0].name)
-            if not use_ptx:
-                for kernel, res in sorted(resource_report(paths[0]).items()):
-                    log.info("    %-40s registers %3d  frame %4d B", kernel, res.get("regs", -1),
-                             res.get("frame", 0))
-
+        default = module.options["block_dim"]
+        for block_dim in block_dims:
+            module.options["block_dim"] = block_dim  # Warp compiles one variant per block size
+            for use_ptx in (False, True):
+                t0 = time.perf_counter()
+                paths = wp.compile_aot_module(module, arch=args.arch, use_ptx=use_ptx)
+                log.info("%-24s %4d %-5s %6.1f s  %s", module.name, block_dim, "ptx" if use_ptx else "cubin",
+                         time.perf_counter() - t0, paths[0].name)
+                if not use_ptx:
+                    for kernel, res in sorted(resource_report(paths[0]).items()):
+                        log.info("    %-40s registers %3d  frame %4d B", kernel, res.get("regs", -1),
+                                 res.get("frame", 0))
+        module.options["block_dim"] = default
 
 if __name__ == "__main__":
     main()
