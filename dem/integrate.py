@@ -129,3 +129,17 @@ def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinemati
         q = kin.body_q[b]
         L_b = wp.quat_rotate_inv(q, L)
         kin.body_w[b] = wp.quat_rotate(q, vec3(L_b[0] * inv_i[0], L_b[1] * inv_i[1], L_b[2] * inv_i[2]))
+
+
+@wp.kernel
+def begin_step(flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.int32),
+               removed_out: wp.array(dtype=wp.int32)):
+    """Reset the step's flags and carry the per-world removal counts into the output state
+    (one launch instead of two copies)."""
+    i = wp.tid()
+    if i == FLAG_BAD_BODY:
+        flags[i] = NO_BAD_BODY
+    elif i < flags.shape[0]:
+        flags[i] = 0
+    if i < removed_in.shape[0]:
+        removed_out[i] = removed_in[i]

@@ -34,15 +34,21 @@ class LaunchCache:
         self._cmds: dict = {}
 
     @staticmethod
-    def _signature(inputs) -> tuple:
-        return tuple(a if isinstance(a, (int, float)) else id(a) for a in inputs)
+    def _signature(inputs, vary) -> tuple:
+        return tuple([None if i == vary else a if isinstance(a, (int, float)) else id(a)
+                      for i, a in enumerate(inputs)])
 
-    def launch(self, kernel, dim, inputs: list):
-        key = (kernel.key, dim, self._signature(inputs))
+    def launch(self, kernel, dim, inputs: list, vary: int | None = None):
+        """Launch ``kernel`` over ``dim`` threads; ``vary`` is the index of a scalar
+        argument (a time, say) that changes from call to call: it is left out of the
+        recording's key and set anew at every replay."""
+        key = (kernel.key, dim, self._signature(inputs, vary))
         hit = self._cmds.get(key)
         if hit is None:
             hit = (wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True, **self._block), inputs)
             self._cmds[key] = hit  # the inputs stay referenced so that their ids stay unique
+        elif vary is not None:
+            hit[0].set_param_at_index(vary, inputs[vary])
         hit[0].launch()
 
     def clear(self):

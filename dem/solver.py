@@ -127,7 +127,6 @@ class Solver:
         self.near = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.n_near = 0
         self._flags = wp.zeros(4, dtype=wp.int32, device=dev)
-        self._flags_init = wp.array([0, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
         self._rebuild = True
         self._forces_valid = False
         self._cache = LaunchCache(dev, block_dim=opt.block_dim)
@@ -136,7 +135,7 @@ class Solver:
     def update_walls(self, t: float):
         m = self.model
         if m.n_walls and m.has_moving_walls:
-            wp.launch(contacts.wall_poses, m.n_walls, inputs=[m.walls, t], device=m.device)
+            self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, t], vary=1)
 
     def rebuild_lists(self, state, spare):
         """Rebuild the neighbour list and the list of spheres near walls from ``state``
@@ -188,8 +187,7 @@ class Solver:
             self.rebuild_lists(state_in, state_out)
             self._rebuild = False
             self._forces_valid = False
-        self._flags.assign(self._flags_init)
-        state_out.removed.assign(state_in.removed)
+        self._cache.launch(integrate.begin_step, max(4, m.n_worlds), [self._flags, state_in.removed, state_out.removed])
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags]
         if self.options.integrator == "euler":
             self.update_walls(state_in.time)
@@ -213,8 +211,8 @@ class Solver:
         self.pairs.needs_rebuild(state_out, self._flags, self._cache)
         if m.n_walls and m.has_moving_walls:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
-            wp.launch(contacts.wall_drift_flag, m.n_walls,
-                      inputs=[m.walls, state_in.time + 2.0 * dt, 0.5 * self.pairs.skin, self._flags], device=m.device)
+            self._cache.launch(contacts.wall_drift_flag, m.n_walls,
+                               [m.walls, state_in.time + 2.0 * dt, 0.5 * self.pairs.skin, self._flags], vary=1)
         state_out.time = state_in.time + dt
         state_out.step = state_in.step + 1
         flags = self._flags.numpy()
