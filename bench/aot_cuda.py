@@ -18,21 +18,14 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import pkgutil
 import struct
 import time
 from pathlib import Path
 
 import warp as wp
 
-# Every module of the product that defines kernels; the @wp.func modules compile into them.
-ENGINE_MODULES = (
-    "dem.collision",
-    "dem.contacts",
-    "dem.diagnostics",
-    "dem.insertion",
-    "dem.integrate",
-    "dem.render",
-)
+import dem
 
 log = logging.getLogger("aot_cuda")
 
@@ -89,8 +82,9 @@ def main() -> None:
     wp.config.quiet = True
     wp.config.kernel_cache_dir = args.out
     wp.init()
-    for name in ENGINE_MODULES:
-        importlib.import_module(name)
+    # every module of the engine, so that each one that defines kernels is registered with Warp
+    for info in pkgutil.walk_packages(dem.__path__, "dem."):
+        importlib.import_module(info.name)
     from warp._src.context import user_modules
 
     block_dims = [int(v) for v in args.block_dims.split(",")]

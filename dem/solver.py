@@ -187,7 +187,8 @@ class Solver:
             self.rebuild_lists(state_in, state_out)
             self._rebuild = False
             self._forces_valid = False
-        self._cache.launch(integrate.begin_step, max(4, m.n_worlds), [self._flags, state_in.removed, state_out.removed])
+        self._cache.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
+                           [self._flags, state_in.removed, state_out.removed])
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags]
         if self.options.integrator == "euler":
             self.update_walls(state_in.time)
