@@ -225,6 +225,28 @@ def _wall_contact(
 
 
 @wp.func
+def _contact_at(
+    s: int, k: int, sub: int, xl: vec3, cp: vec3, fallback: vec3, reach: real, apply: int, nslot: int,
+    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
+    hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
+):
+    """Count (and with ``apply`` exert) the contact of sphere s, at xl in the wall's t = 0
+    frame, with the point cp of surface ``sub`` of wall k, if closer than ``reach``; the normal
+    is ``fallback`` where the centre lies on the surface. Returns the new slot count."""
+    dv = xl - cp
+    dist = wp.length(dv)
+    if dist < reach:
+        if apply != 0:
+            nl = fallback
+            if dist > real(0.0):
+                nl = dv / dist
+            _wall_contact(s, k, sub, nl, sp.radius[s] - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt,
+                          opt, loads)
+        nslot += 1
+    return nslot
+
+
+@wp.func
 def _mesh_triangle(wa: Walls, k: int, f: int):
     t0 = wa.triangle_start[k] + 3 * f
     v0 = wa.vertex_start[k]
@@ -270,18 +292,12 @@ def _contacts_with_wall(
             hv = wa.size[k][1]
             if kind == BOX:
                 fc, fn, fu, fv, hu, hv = box_face(sub, c, wa.ex[k], wa.ey[k], ez, wa.size[k])
+            fallback = fn
+            if kind == BOX:
+                fallback = wp.normalize(c - fc)  # centre on the face: push into the box
             cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
-            dv = xl - cp
-            dist = wp.length(dv)
-            if dist < reach:
-                if apply != 0:
-                    nl = fn
-                    if dist > real(0.0):
-                        nl = dv / dist
-                    elif kind == BOX:
-                        nl = wp.normalize(c - fc)  # centre on the face: push into the box
-                    _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
-                nslot += 1
+            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, kin, sp, bo, pp, wa, hist_in,
+                                hist_out, dt, opt, loads)
     elif kind == CYLINDER:
         radius = wa.size[k][0]
         hz = wa.size[k][1]
@@ -298,15 +314,8 @@ def _contacts_with_wall(
             else:
                 cp = closest_on_disk(xl, c + hz * ez, ez, radius)
                 fallback = -ez
-            dv = xl - cp
-            dist = wp.length(dv)
-            if dist < reach:
-                if apply != 0:
-                    nl = fallback
-                    if dist > real(0.0):
-                        nl = dv / dist
-                    _wall_contact(s, k, sub, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
-                nslot += 1
+            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, kin, sp, bo, pp, wa, hist_in,
+                                hist_out, dt, opt, loads)
     elif kind == MESH:
         lo = wp.vec3(wp.float32(xl[0] - reach), wp.float32(xl[1] - reach), wp.float32(xl[2] - reach))
         hi = wp.vec3(wp.float32(xl[0] + reach), wp.float32(xl[1] + reach), wp.float32(xl[2] + reach))
