@@ -7,7 +7,7 @@
 # Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
 # a carried .wcache/ (bench/aot_cuda.py) seeds it.
 # Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T32, T8, TW, TR, RIGS,
-# RIG_CAP, TT, PYTEST_ARGS.
+# RIG_CAP, TT, PYTEST_ARGS; B128=0 skips the 128-thread-block line.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache}
 OUT=${OUT:-/tmp/out}
@@ -21,7 +21,9 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     one=$(timeout ${T1:-140} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} 2>&1)
     echo "$one"
     SEGCAL_DEM_PRECISION=float32 timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000}
-    timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} --block-dim 128
+    if [ "${B128:-1}" = 1 ]; then
+      timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} --block-dim 128
+    fi
     # N=8e6: as many of the 5000 steps as fit in T8 (less ~60 s of set-up) at the N=1e6 speed.
     psps=$(echo "$one" | grep -o 'psps=[0-9.e+]*' | tail -n1 | sed 's/psps=//')
     steps8=${STEPS8:-$(python3 -c "print(max(500, min(5000, int(float('${psps:-1e8}') * (${T8:-160} - 60) / 8e6 / 100) * 100)))")}
