@@ -293,8 +293,8 @@ def _contacts_with_wall(
             if kind == BOX:
                 fc, fn, fu, fv, hu, hv = box_face(sub, c, wa.ex[k], wa.ey[k], ez, wa.size[k])
             fallback = fn
-            if kind == BOX:
-                fallback = wp.normalize(c - fc)  # centre on the face: push into the box
+            if kind == BOX and sub % 2 == 1:
+                fallback = -fn  # centre on the face: push into the box (box_face: odd faces are +axis)
             cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
             nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, kin, sp, bo, pp, wa, hist_in,
                                 hist_out, dt, opt, loads)
