@@ -5,9 +5,14 @@ import logging
 
 import click
 
+from .rigs.cli import register
+
 
 @click.group()
 @click.option("-v", "--verbose", is_flag=True, help="Log progress details.")
 def main(verbose):
     """segcal calibration."""
     logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+
+
+register(main)

@@ -132,6 +132,7 @@ class ModelBuilder:
         self._s_offset: list[np.ndarray] = []
         self._s_radius: list[np.ndarray] = []
         self._s_material: list[np.ndarray] = []
+        self._s_density: list[np.ndarray] = []  # kg/m^3 of each sphere's body
         self._n_bodies = 0
         self.walls: list[Wall] = []
 
@@ -221,8 +222,16 @@ class ModelBuilder:
         return self._n_bodies
 
     # ---------------------------------------------------------------- particles
+    def _density(self, material: int, density) -> float:
+        if density is None:
+            return self.materials[material].density
+        if isinstance(density, bool) or not isinstance(density, (int, float, np.floating)) or not (
+                np.isfinite(density) and density > 0):
+            raise ValueError(f"density = {density!r} is not allowed; a positive particle density in kg/m^3 is required")
+        return float(density)
+
     def add_spheres(self, world: int, positions, radii, material: int, velocities=None, omegas=None,
-                    active: bool = True) -> np.ndarray:
+                    active: bool = True, density: float | None = None) -> np.ndarray:
         """Add free spheres; returns their body ids.
 
         Parameters
@@ -234,6 +243,9 @@ class ModelBuilder:
         active : bool
             False: the spheres wait, outside the simulation, until
             :meth:`dem.simulation.Simulation.activate` inserts them (pouring).
+        density : float, optional
+            Particle density (kg/m^3) of these spheres instead of the material's (worlds
+            of a batch that calibrate the density share one material).
         """
         world = self._check_world(world)
         material = self._check_material(material)
@@ -243,7 +255,7 @@ class ModelBuilder:
         n = pos.shape[0]
         r = np.broadcast_to(np.asarray(radii, dtype=float), (n,)).copy()
         self._check_arrays(pos, r, velocities, omegas)
-        rho = self.materials[material].density
+        rho = self._density(material, density)
         mass = rho * 4.0 / 3.0 * np.pi * r**3
         inertia = np.repeat((0.4 * mass * r**2)[:, None], 3, axis=1)
         self._append_bodies(world, pos, np.tile([0.0, 0.0, 0.0, 1.0], (n, 1)), velocities, omegas, mass, inertia,
@@ -251,6 +263,7 @@ class ModelBuilder:
         self._s_offset.append(np.zeros((n, 3)))
         self._s_radius.append(r)
         self._s_material.append(np.full(n, material))
+        self._s_density.append(np.full(n, rho))
         return np.arange(self._n_bodies - n, self._n_bodies)
 
     def add_sphere(self, world: int, position, radius: float, material: int, velocity=(0.0, 0.0, 0.0),
@@ -262,12 +275,12 @@ class ModelBuilder:
         return int(self.add_spheres(world, [position], [radius], material, [velocity], [omega])[0])
 
     def add_clumps(self, world: int, template: int, positions, scales, material: int, orientations=None,
-                   velocities=None, omegas=None, active: bool = True) -> np.ndarray:
+                   velocities=None, omegas=None, active: bool = True, density: float | None = None) -> np.ndarray:
         """Add rigid clumps of ``template`` scaled by ``scales``; returns their body ids.
 
         ``positions`` are the clumps' centres of mass; ``orientations`` (n, 4) unit
         quaternions (x, y, z, w) rotate the template's input frame into the world;
-        ``active=False`` as in :meth:`add_spheres`.
+        ``active=False`` and ``density`` as in :meth:`add_spheres`.
         """
         world = self._check_world(world)
         material = self._check_material(material)
@@ -292,7 +305,7 @@ class ModelBuilder:
             q_user = q_user / norms[:, None]
         q_principal = quat_from_matrix(tpl.rotation)
         q_body = _quat_mul(q_user, np.broadcast_to(q_principal, (n, 4)))
-        rho = self.materials[material].density
+        rho = self._density(material, density)
         mass = rho * tpl.volume * s**3
         inertia = rho * tpl.inertia_unit[None, :] * s[:, None] ** 5
         k = len(tpl.radii)
@@ -301,6 +314,7 @@ class ModelBuilder:
         self._s_offset.append((tpl.offsets[None, :, :] * s[:, None, None]).reshape(-1, 3))
         self._s_radius.append((tpl.radii[None, :] * s[:, None]).reshape(-1))
         self._s_material.append(np.full(n * k, material))
+        self._s_density.append(np.full(n * k, rho))
         return np.arange(self._n_bodies - n, self._n_bodies)
 
     def _check_arrays(self, pos, r, velocities, omegas, what="radii"):
@@ -423,6 +437,7 @@ class ModelBuilder:
             sphere_offset=cat(self._s_offset, (0, 3)),
             sphere_radius=cat(self._s_radius, (0,)),
             sphere_material=cat(self._s_material, (0,), np.int32),
+            sphere_density=cat(self._s_density, (0,)),
         )
 
     def finalize(self, device="cpu"):

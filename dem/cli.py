@@ -1,16 +1,11 @@
 """Command line.
 
-``dem run SCENE.toml --device cpu|cuda:0 --out DIR`` runs a scene: a generic scene of
-:mod:`dem.scene`, or a rig scene (a file with a ``[rig]`` table, see ``assets/scenes/``),
-which runs the paper's test through its stages and prints its KPIs.
-``dem render OUT [--step N] [--out PNG]`` draws a screenshot of saved output and
-``dem measure OUT [--step N]`` measures it again (AoR by image and positions, bulk
-density, RSD), without re-simulating.
+``dem run SCENE.toml --device cpu|cuda:0 --out DIR`` runs a generic scene of
+:mod:`dem.scene`; a rig scene (a file with a ``[rig]`` table) runs with ``calibrate rig``.
+``dem render OUT [--step N] [--out PNG]`` draws a screenshot of saved output.
 """
 
-import json
 import logging
-import math
 import sys
 import time
 import tomllib
@@ -52,105 +47,13 @@ def _is_rig_scene(path: Path) -> bool:
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
               show_default=True, help="Output folder (snapshots.h5, vtk/; rigs: screenshot.png, result.json)")
 @click.option("--vtk/--no-vtk", default=True, show_default=True, help="Also export VTK files for ParaView")
-@click.option("--coarse", type=float, default=None, help="Rig scenes: particle size factor (overrides [rig] coarse)")
-@click.option("--seed", type=int, default=None, help="Rig scenes: random seed (overrides [rig] seed)")
-def run(scene, device, out_dir, vtk, coarse, seed):
+def run(scene, device, out_dir, vtk):
     """Run SCENE (a TOML scene file) and write HDF5 snapshots and VTK files."""
-    device = _device(device)
     if _is_rig_scene(scene):
-        _run_rig(scene, device, out_dir, vtk, coarse, seed)
-        return
-    if coarse is not None or seed is not None:
-        raise click.UsageError("--coarse and --seed apply to rig scenes (files with a [rig] table) only")
+        raise click.ClickException(f"{scene} is a rig scene (it has a [rig] table): run it with "
+                                   f"`calibrate rig {scene} --device {device} --out {out_dir}`")
+    device = _device(device)
     _run_generic(scene, device, out_dir, vtk)
-
-
-def _progress_bar():
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    return Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                    TimeElapsedColumn(), transient=not sys.stderr.isatty())
-
-
-def _run_rig(scene, device, out_dir, vtk, coarse, seed):
-    import dataclasses
-
-    from .rigs.config import ConfigError, load_rig_scene
-    from .rigs.run import run_rig
-    from .solver import NonFiniteStateError
-
-    try:
-        cfg = load_rig_scene(scene)
-        changes = {k: v for k, v in (("coarse", coarse), ("seed", seed)) if v is not None}
-        if changes:
-            cfg = dataclasses.replace(cfg, **changes)
-    except (ConfigError, ValueError) as e:
-        raise click.ClickException(f"{scene}: {e}") from None
-    with _progress_bar() as bar:
-        task = bar.add_task(scene.name, total=1.0, info="")
-        state = {"stage": None}
-
-        def progress(stage, t, cap):
-            if stage != state["stage"]:
-                state["stage"] = stage
-            bar.update(task, description=f"{scene.name}: {stage}", completed=min(1.0, t / cap) if cap > 0 else 0,
-                       info=f"{t:.2f} / {cap:.2f} s")
-
-        try:
-            res = run_rig(cfg, device, out_dir=out_dir, progress=progress)
-        except NonFiniteStateError as e:
-            raise click.ClickException(f"run stopped: {e}") from None
-        except ValueError as e:
-            raise click.ClickException(f"{scene}: {e}") from None
-    res.pop("image", None)
-    walls = res.pop("walls", None)
-    _echo_result(scene.name, res)
-    if vtk and res.get("files", {}).get("snapshots"):
-        try:
-            from .vtk_export import export_file
-
-            paths = export_file(res["files"]["snapshots"], out_dir / "vtk", walls)
-            click.echo(f"vtk: {out_dir / 'vtk'} ({len(paths)} files)")
-        except (RuntimeError, TypeError, ValueError) as e:
-            click.echo(f"vtk export skipped: {e}", err=True)
-
-
-def _fmt(v, spec=".2f"):
-    return "n/a" if v is None or (isinstance(v, float) and math.isnan(v)) else format(v, spec)
-
-
-def _echo_result(name, res):
-    mb = res["mass_balance"]
-    stages = ", ".join(f"{s['name']} {s['t_end'] - s['t_start']:.2f} s ({s['ended']})" for s in res["stages"])
-    click.echo(f"{name}: {res['rig']} {res['material']} at coarse x{res['coarse']:g}, seed {res['seed']}, "
-               f"{res['n_bodies']} bodies, dt {res['dt']:.3g} s, {res['sim_time']:.3f} s simulated in {res['wall_s']:.1f} s "
-               f"on {res['device']}")
-    click.echo(f"stages: {stages}")
-    click.echo(f"mass balance: inserted {mb['inserted']} ({mb['inserted_mass']:.3f} kg) = inside {mb['inside']} "
-               f"({mb['inside_mass']:.3f} kg) + removed {mb['removed']} ({mb['removed_mass']:.3f} kg) + struck "
-               f"{mb['struck']} ({mb['struck_mass']:.3f} kg): {'ok' if mb['balanced'] else 'MISMATCH'}")
-    _echo_kpis(res["kpis"])
-    for k, v in res.get("files", {}).items():
-        if v:
-            click.echo(f"{k}: {v}")
-
-
-def _echo_kpis(k):
-    if "bulk_density" in k:
-        click.echo(f"bulk density: {_fmt(k['bulk_density'], '.1f')} kg/m3")
-    if "aor_image" in k:
-        im, po = k["aor_image"], k.get("aor_positions", {})
-        line = f"AoR: image {_fmt(im.get('aor_deg'))} deg, positions {_fmt(po.get('aor_deg'))} deg"
-        if im.get("aor_left_deg") is not None:
-            line += (f" (left/right: image {_fmt(im.get('aor_left_deg'))}/{_fmt(im.get('aor_right_deg'))}, "
-                     f"positions {_fmt(po.get('aor_left_deg'))}/{_fmt(po.get('aor_right_deg'))})")
-        if "error" in im:
-            line += f"; image: {im['error']}"
-        click.echo(line)
-    if "rsd" in k:
-        r = k["rsd"]
-        click.echo(f"RSD: pellet {_fmt(r.get('rsd_pellet'), '.3f')}, sinter {_fmt(r.get('rsd_sinter'), '.3f')}"
-                   + (f" ({r['error']})" if "error" in r else f", {r.get('tiles_kept')} tiles"))
 
 
 def _run_generic(scene, device, out_dir, vtk):
@@ -218,27 +121,19 @@ def _h5_of(path: Path) -> Path:
 
 
 def _load_saved(path: Path, step):
-    from .rigs.common import read_rig_metadata
     from .snapshots import read_snapshot
 
     h5 = _h5_of(path)
     try:
-        snap = read_snapshot(h5, step)
+        return h5, read_snapshot(h5, step)
     except ValueError as e:
         raise click.ClickException(str(e)) from None
-    try:
-        meta = read_rig_metadata(h5)
-    except (ValueError, KeyError):
-        meta = None
-    return h5, snap, meta
 
 
-def _camera(snap, meta, mm_per_px):
+def _camera(snap, mm_per_px):
+    """A side view (along +y) framing the active particles."""
     from .render import Camera
-    from .rigs.kpis import camera_from_dict
 
-    if meta is not None:
-        return camera_from_dict(meta["camera"], mm_per_px)
     act = snap["body_active"][snap["sphere_body"]] != 0
     x, r = snap["sphere_x"][act], snap["sphere_radius"][act]
     if len(x) == 0:
@@ -247,62 +142,33 @@ def _camera(snap, meta, mm_per_px):
     return Camera.fit_box(lo, hi, view=(0, 1, 0), up=(0, 0, 1), mm_per_px=mm_per_px or 1.0, margin=0.01)
 
 
+def _write_png(path: Path, image):
+    import cv2
+
+    if path.suffix.lower() != ".png":
+        raise click.ClickException(f"--out must name a .png file, got {str(path)!r}")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not cv2.imwrite(str(path), image[:, :, ::-1]):
+        raise click.ClickException(f"could not write {path}")
+
+
 @main.command()
 @click.argument("output", type=click.Path(exists=True, path_type=Path))
 @click.option("--step", type=int, default=None, help="Snapshot step (default: the last)")
 @click.option("--out", "png", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="PNG to write (default: OUTPUT/render_<step>.png)")
-@click.option("--mm-per-px", type=float, default=None, help="Scale (default: the run's camera)")
+@click.option("--mm-per-px", type=float, default=None, help="Scale (default: 1 mm per pixel)")
 @click.option("--device", default="cpu", show_default=True)
 def render(output, step, png, mm_per_px, device):
-    """Render a screenshot of saved output (a run's folder or its snapshots.h5)."""
-    from .render import render_snapshot, write_png
+    """Render a side view of saved output (a run's folder or its snapshots.h5), framing the
+    particles; rig output is drawn through its own camera by ``calibrate render``."""
+    from .render import render_snapshot
 
     device = _device(device)
-    h5, snap, meta = _load_saved(output, step)
-    cam = _camera(snap, meta, mm_per_px)
+    h5, snap = _load_saved(output, step)
+    cam = _camera(snap, mm_per_px)
     image = render_snapshot(snap, cam, device=device)
     png = png or h5.parent / f"render_{snap['step']:08d}.png"
-    write_png(png, image)
+    _write_png(png, image)
     click.echo(f"{png}: step {snap['step']} (t = {snap['time']:.4f} s), {image.shape[1]} x {image.shape[0]} px at "
                f"{cam.mm_per_px:g} mm/px")
-
-
-@main.command()
-@click.argument("output", type=click.Path(exists=True, path_type=Path))
-@click.option("--step", type=int, default=None, help="Snapshot step (default: the last)")
-@click.option("--mm-per-px", type=float, default=None, help="Render scale (default: the run's camera)")
-@click.option("--device", default="cpu", show_default=True)
-@click.option("--json", "as_json", is_flag=True, help="Print the KPIs as JSON")
-def measure(output, step, mm_per_px, device, as_json):
-    """Measure the KPIs of saved rig output again: re-render the snapshot, AoR by imaging
-    and from positions, bulk density, RSD."""
-    from types import SimpleNamespace
-
-    import numpy as np
-
-    from .render import render_snapshot
-    from .rigs.common import tidy
-    from .rigs.kpis import active_spheres
-    from .rigs.run import measure_kpis
-
-    device = _device(device)
-    h5, snap, meta = _load_saved(output, step)
-    if meta is None:
-        raise click.ClickException(f"{h5} was not written by a rig run (no /rig metadata); nothing to measure")
-    cam = _camera(snap, meta, mm_per_px)
-    info = dict(meta["info"])
-    if meta["rig"] == "bulk_density":
-        x = snap["body_x"]
-        act = snap["body_active"] != 0
-        kept = act & (x[:, 2] < info["height"]) & (np.hypot(x[:, 0], x[:, 1]) < info["radius"])
-        info["bulk_density"] = float(snap["body_mass"][kept].sum()) / info["container_volume"]
-    image = render_snapshot(snap, cam, device=device)
-    geometry = SimpleNamespace(**meta["geometry"]) if meta.get("geometry") else None
-    k = tidy(measure_kpis(meta["rig"], info, image, cam, tuple(meta["s_range"]), meta["aor_kind"],
-                          active_spheres(None, snap), geometry))
-    if as_json:
-        click.echo(json.dumps(dict(step=snap["step"], time=snap["time"], kpis=k)))
-        return
-    click.echo(f"{h5}: {meta['rig']} step {snap['step']} (t = {snap['time']:.4f} s)")
-    _echo_kpis(k)

@@ -10,7 +10,9 @@ one clump are never paired.
 
 The list is rebuilt when a sphere has moved more than ``skin / 2`` since the last
 build (or a body was removed); contact history is carried over to the new list
-by matching partners.
+by matching partners. Each owner's partners are kept in index order, so that a
+rebuild at another moment (one asked for by another world of the batch, say)
+leaves every force sum, and so the trajectory, unchanged to the last bit.
 """
 
 import numpy as np
@@ -155,6 +157,23 @@ def _search(
                         n += 1
         if fill == 0:
             counts[i] = n
+        else:
+            # partners in index order (insertion sort of a short list), whatever the cells
+            # were when the list was built: the forces on a body are then summed in the same
+            # order however often (and for whichever world's sake) the list is rebuilt
+            for a in range(base + 1, base + n):
+                j = nbr[a]
+                h_xi = new_xi[a]
+                h_mr = new_mr[a]
+                c = a
+                while c > base and nbr[c - 1] > j:
+                    nbr[c] = nbr[c - 1]
+                    new_xi[c] = new_xi[c - 1]
+                    new_mr[c] = new_mr[c - 1]
+                    c -= 1
+                nbr[c] = j
+                new_xi[c] = h_xi
+                new_mr[c] = h_mr
 
 
 @wp.kernel

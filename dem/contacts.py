@@ -10,7 +10,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .contact_laws import ContactOptions, hertz_mindlin
-from .layout import Bodies, Kinematics, Loads, PairParams, Spheres, WallHistory, Walls
+from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
 from .precision import real, vec3
 from .state import MAX_WALL_CONTACTS
 from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
@@ -37,10 +37,12 @@ def pair_forces(
     dt: real,
     opt: ContactOptions,
     loads: Loads,
+    frozen: wp.array(dtype=wp.int32),
     n_spheres: int,
     chunk: int,
 ):
-    """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread cost)."""
+    """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread
+    cost); spheres of frozen worlds keep their history and exert nothing."""
     zero = vec3(real(0.0), real(0.0), real(0.0))
     M = pp.n_materials
     first = wp.tid() * chunk
@@ -50,6 +52,11 @@ def pair_forces(
             continue
         o0 = offsets[i]
         bi = sp.body[i]
+        if frozen[sp.world[i]] != 0:
+            for k in range(o0, o0 + cnt):
+                xi_out[k] = xi_in[k]
+                mr_out[k] = mr_in[k]
+            continue
         if kin.body_active[bi] == 0:
             for k in range(o0, o0 + cnt):
                 xi_out[k] = zero
@@ -151,11 +158,20 @@ def _wall_motion(wa: Walls, k: int, t: real):
     return d, v, angle, om, path
 
 
+@wp.func
+def _local_time(ctl: Prescribed, k: int, step: int, dt: real):
+    """Time of wall k's schedules at ``step``: 0 while a held motion waits, else the steps
+    since its start times dt (exact integers until the one multiplication)."""
+    if ctl.wall_held[k] != 0:
+        return real(0.0)
+    return real(step - ctl.wall_start[k]) * dt
+
+
 @wp.kernel
-def wall_poses(wa: Walls, t: real):
-    """Displacement, rotation, velocity and angular velocity of every wall at time t."""
+def wall_poses(wa: Walls, ctl: Prescribed, step: int, dt: real):
+    """Displacement, rotation, velocity and angular velocity of every wall at ``step``."""
     k = wp.tid()
-    d, v, angle, om, path = _wall_motion(wa, k, t)
+    d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
     ax = wa.axis[k]
     wa.disp[k] = d
     wa.rot[k] = wp.quat_from_axis_angle(ax, angle)
@@ -165,13 +181,13 @@ def wall_poses(wa: Walls, t: real):
 
 
 @wp.kernel
-def wall_drift_flag(wa: Walls, t: real, half_skin: real, flags: wp.array(dtype=wp.int32)):
+def wall_drift_flag(wa: Walls, ctl: Prescribed, step: int, dt: real, half_skin: real, flags: wp.array(dtype=wp.int32)):
     """Ask for new wall-candidate lists (flags[0] = 1) once a moving wall may have
-    travelled more than half the skin at time t since the lists were built; with the
+    travelled more than half the skin at ``step`` since the lists were built; with the
     spheres' own half-skin test no contact can be missed."""
     k = wp.tid()
     if wa.moving[k] != 0:
-        d, v, angle, om, path = _wall_motion(wa, k, t)
+        d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
         if path - wa.path_ref[k] > half_skin:
             flags[0] = 1
 
@@ -396,15 +412,23 @@ def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
     near: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
-    n_near: int, chunk: int,
+    frozen: wp.array(dtype=wp.int32), n_near: int, chunk: int,
 ):
-    """Wall contacts of the spheres listed in ``near`` (those with nearby walls)."""
+    """Wall contacts of the spheres listed in ``near`` (those with nearby walls); spheres
+    of frozen worlds keep their wall history and exert nothing."""
     first = wp.tid() * chunk
     for m in range(first, wp.min(first + chunk, n_near)):
         s = near[m]
         nc = ncand[s]
         nslot = int(0)
-        if kin.body_active[sp.body[s]] != 0:
+        if frozen[sp.world[s]] != 0:
+            nslot = hist_in.count[s]
+            for q in range(s * MAXWC, s * MAXWC + nslot):
+                hist_out.wall[q] = hist_in.wall[q]
+                hist_out.sub[q] = hist_in.sub[q]
+                hist_out.xi[q] = hist_in.xi[q]
+                hist_out.mr[q] = hist_in.mr[q]
+        elif kin.body_active[sp.body[s]] != 0:
             r = sp.radius[s]
             if nc > 0:
                 for c in range(nc):

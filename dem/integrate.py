@@ -71,23 +71,23 @@ def _outside(x: vec3, lo: vec3, hi: vec3):
 def advance_bodies(
     bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
     lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
-    n_bodies: int, chunk: int,
+    frozen: wp.array(dtype=wp.int32), n_bodies: int, chunk: int,
 ):
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
     drift by dt, place the spheres, remove bodies outside their world's domain and
     record the lowest non-finite body. Bodies tid*chunk ... (chunks amortise the
-    CPU's per-thread cost)."""
+    CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied."""
     first = wp.tid() * chunk
     for b in range(first, wp.min(first + chunk, n_bodies)):
         s0 = bo.sphere_start[b]
         s1 = s0 + bo.sphere_count[b]
-        if kin.body_active[b] == 0:
+        if kin.body_active[b] == 0 or frozen[bo.world[b]] != 0:
             out.body_x[b] = kin.body_x[b]
             out.body_q[b] = kin.body_q[b]
             out.body_v[b] = kin.body_v[b]
             out.body_L[b] = kin.body_L[b]
             out.body_w[b] = kin.body_w[b]
-            out.body_active[b] = 0
+            out.body_active[b] = kin.body_active[b]
             for s in range(s0, s1):
                 out.sphere_x[s] = kin.sphere_x[s]
             continue
@@ -115,12 +115,13 @@ def advance_bodies(
 
 
 @wp.kernel
-def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinematics, n_bodies: int, chunk: int):
+def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinematics, frozen: wp.array(dtype=wp.int32),
+                n_bodies: int, chunk: int):
     """Second half of velocity Verlet: half kick with the new loads (in place)."""
     h = real(0.5) * dt
     first = wp.tid() * chunk
     for b in range(first, wp.min(first + chunk, n_bodies)):
-        if kin.body_active[b] == 0:
+        if kin.body_active[b] == 0 or frozen[bo.world[b]] != 0:
             continue
         kin.body_v[b] = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * h
         L = kin.body_L[b] + loads.t[b] * h

@@ -123,3 +123,13 @@ class WallHistory:
     sub: wp.array(dtype=wp.int32)
     xi: wp.array(dtype=vec3)
     mr: wp.array(dtype=vec3)
+
+
+@wp.struct
+class Prescribed:
+    """The device side of :class:`dem.control.Control`: when each wall's motion started and
+    which worlds are frozen."""
+
+    wall_start: wp.array(dtype=wp.int32)  # step at which the wall's schedules have time 0
+    wall_held: wp.array(dtype=wp.int32)  # 1 while a held motion waits for its start
+    world_frozen: wp.array(dtype=wp.int32)  # 1 if the world is frozen (not advanced)

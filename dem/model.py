@@ -198,46 +198,26 @@ class Model:
         wa.force = wp.zeros(n, dtype=vec3, device=dev)
         return wa
 
-    def shift_motion(self, wall_id: int, shift: float):
-        """Delay (``shift`` > 0) or advance the motion schedules of wall ``wall_id`` (the id
-        the builder returned) by ``shift`` seconds, e.g. to start a door when a stage ends."""
-        import dataclasses
-
-        from .motion import Motion
-
-        if not 0 <= int(wall_id) < self.n_walls:
-            raise ValueError(f"wall_id = {wall_id!r} is not a wall id; allowed ids are 0..{self.n_walls - 1}")
-        shift = float(shift)
-        k = int(np.nonzero(self.wall_order == int(wall_id))[0][0])
-        spec = self.wall_specs[k]
-        mo = spec.motion
-        self.wall_specs[k] = dataclasses.replace(spec, motion=Motion(
-            translation=[(t + shift, v) for t, v in mo.translation], rotation=[(t + shift, w) for t, w in mo.rotation],
-            pivot=mo.pivot, axis=mo.axis))
-        for times, start, n in ((self.walls.tr_t, self.walls.tr_start, len(mo.translation)),
-                                (self.walls.rot_t, self.walls.rot_start, len(mo.rotation))):
-            if n:
-                t = times.numpy().astype(float)
-                s0 = int(start.numpy()[k])
-                t[s0:s0 + n] += shift
-                times.assign(wp.array(t, dtype=times.dtype, device=self.device))
-
     # ---------------------------------------------------------------- derived quantities
     @property
     def min_radius(self) -> float:
         return float(self.host["sphere_radius"].min()) if self.n_spheres else 0.0
 
     def rayleigh_time(self) -> float:
-        """Rayleigh time step of the smallest sphere present (clump members count), s."""
+        """Rayleigh time step of the smallest sphere present (clump members count; each at
+        its own body's density), s."""
         if self.n_spheres == 0:
             raise ValueError("the model has no particles; the Rayleigh time step is undefined")
         r = self.host["sphere_radius"]
         mats = self.host["sphere_material"]
-        return min(
-            rayleigh_time(float(r[mats == m].min()), self.materials[m].density, self.materials[m].shear_modulus,
-                          self.materials[m].poisson)
-            for m in np.unique(mats)
-        )
+        rho = self.host["sphere_density"]
+        out = []
+        for m in np.unique(mats):
+            sel = mats == m
+            k = np.argmin(r[sel] * np.sqrt(rho[sel]))
+            out.append(rayleigh_time(float(r[sel][k]), float(rho[sel][k]), self.materials[m].shear_modulus,
+                                     self.materials[m].poisson))
+        return min(out)
 
     def default_dt(self) -> float:
         """0.2 T_R of the smallest sphere present."""

@@ -49,6 +49,11 @@ class Motion:
         A point of the rotation axis at t = 0, m.
     axis : (3,) float
         Direction of the rotation axis (normalised on entry).
+    held : bool
+        If True, the schedules' time 0 is the step at which
+        :meth:`dem.simulation.Simulation.start_motion` is called (a door that opens when a
+        stage ends); until then the wall rests at its pose of time 0. If False (default),
+        time 0 is the start of the run.
 
     Examples
     --------
@@ -64,8 +69,11 @@ class Motion:
     rotation: tuple = field(default=())
     pivot: tuple = (0.0, 0.0, 0.0)
     axis: tuple = (0.0, 0.0, 1.0)
+    held: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.held, bool):
+            raise ValueError(f"motion held = {self.held!r} is not allowed; use true or false")
         object.__setattr__(self, "translation", _check_schedule("motion translation", self.translation, True))
         object.__setattr__(self, "rotation", _check_schedule("motion rotation", self.rotation, False))
         object.__setattr__(self, "pivot", check_vector("motion pivot", self.pivot))

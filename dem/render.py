@@ -41,7 +41,6 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -693,39 +692,3 @@ def render_simulation(sim, camera: Camera, *, material_colors=None, world: int =
     _launch(_active_mask, n, [sim.state.kin.body_active, sp.body, sp.world, int(world), vis], dev)
     return render_spheres(sim.state.kin.sphere_x, sp.radius, colors, camera, background=background,
                           visible=vis, device=dev)
-
-
-def write_png(path, image) -> Path:
-    """Write an RGB screenshot as a PNG file (parent folders are created).
-
-    Parameters
-    ----------
-    path : str or Path
-        Destination; must end in ``.png``.
-    image : ndarray, shape (H, W, 3), uint8
-        RGB, row 0 at the top (as :func:`render_spheres` returns).
-
-    Returns
-    -------
-    Path
-        The file written.
-
-    Examples
-    --------
-    >>> import tempfile, pathlib, numpy as np
-    >>> from imaging import read_image
-    >>> p = write_png(pathlib.Path(tempfile.mkdtemp()) / "shot.png", np.full((2, 3, 3), (0, 255, 0), np.uint8))
-    >>> read_image(p)[1, 2].tolist()
-    [0, 255, 0]
-    """
-    from imaging.io import write_image
-
-    path = Path(path)
-    if path.suffix.lower() != ".png":
-        raise ValueError(f"write_png writes PNG files; the path must end in .png, got {str(path)!r}")
-    image = np.asarray(image)
-    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
-        raise ValueError(f"image must be an (H, W, 3) uint8 RGB array, got shape {image.shape} dtype {image.dtype}")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    write_image(path, image)
-    return path

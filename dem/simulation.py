@@ -1,15 +1,16 @@
-"""Simulation: a model, its solver and two states swapped every step."""
+"""Simulation: a model, its solver, its control and two states swapped every step."""
 
 import logging
 
-from .solver import Solver, SolverOptions
+from .control import Control
+from .solver import NonFiniteStateError, Solver, SolverOptions
 from .state import State
 
 log = logging.getLogger(__name__)
 
 
 class Simulation:
-    """Owns the double-buffered states of one model and advances them.
+    """Owns the double-buffered states and the control of one model and advances them.
 
     Examples
     --------
@@ -31,6 +32,7 @@ class Simulation:
         self.solver = Solver(model, options)
         self.state = state
         self._spare = State(model)
+        self.control = Control(model)
 
     @property
     def dt(self) -> float:
@@ -52,10 +54,36 @@ class Simulation:
 
         deactivate(self, body_ids)
 
-    def advance(self, steps: int, callback=None):
-        """Advance ``steps`` steps; ``callback(state)`` after each step if given."""
+    def start_motion(self, wall_id: int):
+        """Start the held motion of wall ``wall_id`` now: its schedules' time 0 is the
+        current step (see :class:`dem.motion.Motion`, ``held``)."""
+        self.control.start_motion(wall_id, self.state.step)
+        self.solver.invalidate()
+
+    def freeze(self, worlds):
+        """Stop advancing ``worlds``: their bodies keep their state (a finished stage)."""
+        self.control.freeze(worlds)
+        self.solver.invalidate()
+
+    def advance(self, steps: int, callback=None, on_diverged=None):
+        """Advance ``steps`` steps; ``callback(state)`` after each step if given.
+
+        A step that makes a body's state non-finite raises
+        :class:`~dem.solver.NonFiniteStateError` with the last finite state kept. With
+        ``on_diverged(error)`` given, the body's world is frozen instead, the handler is
+        told, and the step is taken again for the other worlds (a batch goes on without the
+        diverged world); if every world is frozen the remaining steps still count.
+        """
         for _ in range(int(steps)):
-            self.solver.step(self.state, self._spare)
+            while True:
+                try:
+                    self.solver.step(self.state, self._spare, self.control)
+                    break
+                except NonFiniteStateError as e:
+                    if on_diverged is None or e.world < 0:
+                        raise
+                    self.freeze([e.world])
+                    on_diverged(e)
             self.state, self._spare = self._spare, self.state
             if callback is not None:
                 callback(self.state)

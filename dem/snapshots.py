@@ -18,6 +18,9 @@ into the world)::
             loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr
             pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
             wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
+            control/        the run's :class:`dem.control.Control` (version 2 on):
+                wall_start (walls,) step of each wall's motion start; wall_held (walls,)
+                1 while a held motion waits; world_frozen (W,) 1 if the world is frozen
 
 Examples
 --------
@@ -49,7 +52,7 @@ from .precision import PRECISION
 log = logging.getLogger(__name__)
 
 FORMAT = "segcal-dem"
-VERSION = 1
+VERSION = 2  # 2: restart/control
 _STATIC = ("body_mass", "body_inertia", "body_world", "body_template", "body_sphere_start", "body_sphere_count",
            "sphere_radius", "sphere_material", "sphere_body", "sphere_world", "sphere_offset")
 
@@ -121,12 +124,23 @@ class SnapshotWriter:
         }
         for key, arr in data.items():
             r.create_dataset(key, data=arr.numpy(), compression="gzip", compression_opts=1)
+        c = r.create_group("control")
+        for key, arr in self.sim.control.to_host().items():
+            c.create_dataset(key, data=arr)
         r.attrs["pairs_valid"] = p.valid
         r.attrs["rebuild_pending"] = sv._rebuild
         r.attrs["forces_valid"] = sv._forces_valid
         r.attrs["n_pairs"] = p.total
         r.attrs["n_near"] = sv.n_near
         r.attrs["pair_builds"] = p.builds
+
+    def set_attrs(self, name: str, attrs: dict):
+        """Attach ``attrs`` (str -> str or number) to snapshot ``name`` (what :meth:`write`
+        returned): a caller's own restart data, such as the stage progress of a rig."""
+        g = self._f["snapshots"][name]
+        for k, v in attrs.items():
+            g.attrs[k] = v
+        self._f.flush()
 
     def close(self):
         if self._f:
@@ -180,6 +194,14 @@ def read_snapshot(path, step: int | None = None) -> dict:
         return out
 
 
+def snapshot_attrs(path, step: int | None = None) -> dict:
+    """The attributes of one snapshot (default: the last): time, step and whatever the
+    writer's caller attached with :meth:`SnapshotWriter.set_attrs`."""
+    with _open(path) as f:
+        g = _pick(f, path, step)
+        return {k: (v.item() if hasattr(v, "item") else v) for k, v in g.attrs.items()}
+
+
 def restore(sim, path, step: int | None = None):
     """Load a snapshot (default: the last) into ``sim`` so that it continues the run.
 
@@ -214,6 +236,8 @@ def restore(sim, path, step: int | None = None):
                          ("wall_id", st.wall_hist.wall), ("wall_sub", st.wall_hist.sub), ("wall_xi", st.wall_hist.xi),
                          ("wall_mr", st.wall_hist.mr)):
             put(arr, r[key])
+        if "control" in r:  # files of format versions before the control was saved: defaults
+            sim.control.from_host({k: r["control"][k][()] for k in r["control"]})
         sv = sim.solver
         p = sv.pairs
         put(p.offsets, r["pair_offsets"])

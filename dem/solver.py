@@ -24,7 +24,12 @@ INTEGRATORS = ("euler", "verlet")
 
 
 class NonFiniteStateError(RuntimeError):
-    """The state of a body became NaN or infinite."""
+    """The state of a body became NaN or infinite; ``world``, ``body`` and ``step`` say
+    where and when (the step that would have produced it)."""
+
+    def __init__(self, message: str, world: int = -1, body: int = -1, step: int = -1):
+        super().__init__(message)
+        self.world, self.body, self.step = world, body, step
 
 
 @dataclass(frozen=True)
@@ -132,18 +137,19 @@ class Solver:
         self._cache = LaunchCache(dev, block_dim=opt.block_dim)
 
     # ---------------------------------------------------------------- stages
-    def update_walls(self, t: float):
+    def update_walls(self, control, step: int):
+        """Wall poses at ``step`` (motions timed by ``control``, a :class:`dem.control.Control`)."""
         m = self.model
         if m.n_walls and m.has_moving_walls:
-            self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, t], vary=1)
+            self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, control.arrays, int(step), self.dt], vary=2)
 
-    def rebuild_lists(self, state, spare):
+    def rebuild_lists(self, state, spare, control):
         """Rebuild the neighbour list and the list of spheres near walls from ``state``
         (``spare`` is the other buffer, whose wall-contact counts are cleared too)."""
         m = self.model
         self.pairs.rebuild(state)
         if m.n_walls and m.n_spheres:
-            self.update_walls(state.time)
+            self.update_walls(control, state.step)
             if m.has_moving_walls:
                 wp.copy(m.walls.path_ref, m.walls.path)
             wp.launch(contacts.wall_candidates, m.n_spheres,
@@ -157,7 +163,7 @@ class Solver:
             ns = m.n_spheres
             self.n_near = int(self._near_pos[ns - 1:].numpy()[0] + self._near_flag[ns - 1:].numpy()[0])
 
-    def compute_loads(self, kin_state, hist_in, hist_out, loads_state):
+    def compute_loads(self, kin_state, hist_in, hist_out, loads_state, control):
         """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
         m = self.model
         loads_state.loads.f.zero_()
@@ -171,49 +177,52 @@ class Solver:
         self._cache.chunked(contacts.pair_forces, m.n_spheres,
                        [kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                        loads_state.loads])
+                        loads_state.loads, control.arrays.world_frozen])
         if m.n_walls:
             self._cache.chunked(contacts.wall_forces, self.n_near,
                            [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
                             self.dt, self.contact_options, loads_state.loads, self.near, self.wall_cand,
-                            self.wall_ncand])
+                            self.wall_ncand, control.arrays.world_frozen])
 
-    def step(self, state_in, state_out):
-        """Advance ``state_in`` by ``self.dt`` into ``state_out``."""
+    def step(self, state_in, state_out, control):
+        """Advance ``state_in`` by ``self.dt`` into ``state_out`` under ``control`` (a
+        :class:`dem.control.Control`: wall motion starts, frozen worlds)."""
         m = self.model
         dt = self.dt
+        frozen = control.arrays.world_frozen
         if self._rebuild or not self.pairs.valid:
             self._cache.clear()
-            self.rebuild_lists(state_in, state_out)
+            self.rebuild_lists(state_in, state_out, control)
             self._rebuild = False
             self._forces_valid = False
         self._cache.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
                            [self._flags, state_in.removed, state_out.removed])
-        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags]
+        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen]
         if self.options.integrator == "euler":
-            self.update_walls(state_in.time)
-            self.compute_loads(state_in, state_in, state_out, state_in)
+            self.update_walls(control, state_in.step)
+            self.compute_loads(state_in, state_in, state_out, state_in, control)
             self._cache.chunked(integrate.advance_bodies, m.n_bodies,
                                 [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt,
                                  state_out.kin] + integ)
         else:
             if not self._forces_valid:
                 # loads of the initial configuration; the history written here is discarded
-                self.update_walls(state_in.time)
-                self.compute_loads(state_in, state_in, state_out, state_in)
+                self.update_walls(control, state_in.step)
+                self.compute_loads(state_in, state_in, state_out, state_in, control)
             self._cache.chunked(integrate.advance_bodies, m.n_bodies,
                            [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
                             state_out.kin] + integ)
-            self.update_walls(state_in.time + dt)
-            self.compute_loads(state_out, state_in, state_out, state_out)
+            self.update_walls(control, state_in.step + 1)
+            self.compute_loads(state_out, state_in, state_out, state_out, control)
             self._cache.chunked(integrate.verlet_kick, m.n_bodies,
-                                [m.bodies, state_out.loads, self.gravity, dt, state_out.kin])
+                                [m.bodies, state_out.loads, self.gravity, dt, state_out.kin, frozen])
             self._forces_valid = True
         self.pairs.needs_rebuild(state_out, self._flags, self._cache)
         if m.n_walls and m.has_moving_walls:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
             self._cache.launch(contacts.wall_drift_flag, m.n_walls,
-                               [m.walls, state_in.time + 2.0 * dt, 0.5 * self.pairs.skin, self._flags], vary=1)
+                               [m.walls, control.arrays, state_in.step + 2, dt, 0.5 * self.pairs.skin, self._flags],
+                               vary=2)
         state_out.time = state_in.time + dt
         state_out.step = state_in.step + 1
         flags = self._flags.numpy()
@@ -222,7 +231,8 @@ class Solver:
             world = int(m.host["body_world"][b])
             raise NonFiniteStateError(
                 f"non-finite position or velocity at step {state_out.step} (t = {state_out.time:.6g} s): "
-                f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping input?)"
+                f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping input?)",
+                world, b, state_out.step,
             )
         if flags[integrate.FLAG_REMOVED]:
             log.debug("step %d: bodies left the domain; removed so far per world: %s", state_out.step,

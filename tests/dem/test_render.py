@@ -11,7 +11,7 @@ import warp as wp
 from dem.builder import ModelBuilder
 from dem.materials import Interaction, Material
 from dem.render import (GREEN, PELLET_COLOR, SINTER_COLOR, Camera, default_colors, render_simulation,
-                        render_snapshot, render_spheres, write_png)
+                        render_snapshot, render_spheres)
 from dem.simulation import Simulation
 from dem.snapshots import SnapshotWriter, read_snapshot
 
@@ -320,19 +320,34 @@ def test_default_colors():
     assert default_colors(["pellets_small", "sinter"])[0] == PELLET_COLOR
 
 
-def test_write_png_round_trip(tmp_path):
+def test_dem_render_writes_the_png_of_a_saved_snapshot(tmp_path):
+    """`dem render` of a generic run's snapshot file: the PNG holds exactly the image that
+    render_snapshot gives through the same framing camera; a non-PNG name is refused."""
+    from click.testing import CliRunner
+
+    from dem.cli import main
     from imaging import read_image
 
-    img = np.zeros((5, 7, 3), np.uint8)
-    img[:] = GREEN
-    img[1, 2] = (255, 0, 0)
-    path = write_png(tmp_path / "sub" / "shot.png", img)
-    back = read_image(path)
-    assert np.array_equal(back, img) and back[1, 2].tolist() == [255, 0, 0]
-    with pytest.raises(ValueError, match=r"\.png"):
-        write_png(tmp_path / "shot.jpg", img)
-    with pytest.raises(ValueError, match="uint8"):
-        write_png(tmp_path / "shot.png", img.astype(np.float32))
+    b = ModelBuilder()
+    m = b.add_material(Material("pellet", 2500.0, 2e10, 0.25))
+    b.set_interaction(m, m, Interaction(0.3, 0.0, 0.9))
+    w = b.add_world()
+    b.add_spheres(w, [[0.0, 0.0, 0.0], [0.03, 0.0, 0.01]], [0.01, 0.008], m)
+    sim = Simulation(*b.finalize("cpu"))
+    h5 = tmp_path / "snapshots.h5"
+    with SnapshotWriter(h5, sim) as out:
+        out.write()
+    png = tmp_path / "sub" / "shot.png"
+    r = CliRunner().invoke(main, ["render", str(h5), "--out", str(png), "--mm-per-px", "0.5"])
+    assert r.exit_code == 0, r.output
+    snap = read_snapshot(h5)
+    act = snap["sphere_x"]
+    rad = snap["sphere_radius"]
+    cam = Camera.fit_box((act - rad[:, None]).min(0), (act + rad[:, None]).max(0), view=(0, 1, 0), up=(0, 0, 1),
+                         mm_per_px=0.5, margin=0.01)
+    assert np.array_equal(read_image(png), render_snapshot(snap, cam))
+    r = CliRunner().invoke(main, ["render", str(h5), "--out", str(tmp_path / "shot.jpg")])
+    assert r.exit_code != 0 and ".png" in r.output
 
 
 def test_render_rejects_bad_input():

@@ -20,6 +20,7 @@ from dem.materials import Interaction, Material, effective_youngs
 from dem.meshfile import save_stl
 from dem.motion import Motion, rotation_matrix
 from dem.simulation import Simulation
+from dem.solver import SolverOptions
 
 G = 9.81
 R = 0.005
@@ -301,26 +302,29 @@ def test_open_box_faces_let_spheres_out(device):
     assert np.all(np.max(np.abs(x[bounced]), axis=1) < h)  # still inside
 
 
-def test_shift_motion_delays_a_schedule_on_the_device(device):
-    """Model.shift_motion moves both schedules in time: the pose the engine computes at t
-    equals Motion.pose of the shifted schedule (and the unshifted pose at t - shift)."""
+def test_held_motion_starts_at_the_step_of_start_motion(device):
+    """A held motion rests at its t = 0 pose until Simulation.start_motion; from then the
+    pose the engine computes at step n equals Motion.pose((n - start) dt)."""
     b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
     m = b.add_material(Material("m", 2500.0, 1e8, 0.25))
     b.set_interaction(m, m, Interaction(0.3, 0.0, 0.5))
     w = b.add_world()
     b.add_sphere(w, (0.0, 0.0, 0.5), 0.01, m)
     motion = Motion(translation=[(0.0, (0.0, 0.0, 0.2)), (1.0, (0.0, 0.0, 0.0))], rotation=[(0.2, 1.5), (0.6, 0.0)],
-                    pivot=(0.1, 0.0, 0.0), axis=(0.0, 1.0, 0.0))
+                    pivot=(0.1, 0.0, 0.0), axis=(0.0, 1.0, 0.0), held=True)
     door = b.add_rect(w, (0.0, 0.0, 0.0), (1, 0, 0), (0, 0, 1), 0.1, 0.1, m, motion=motion)
-    sim = Simulation(*b.finalize(device))
-    sim.model.shift_motion(door, 0.5)
-    for t in (0.3, 0.75, 1.2, 2.0):
-        sim.solver.update_walls(t)
+    dt = 1e-5
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt))
+    sim.solver.update_walls(sim.control, 70000)
+    assert np.allclose(sim.model.walls.disp.numpy()[0], 0.0)
+    sim.advance(5)
+    sim.start_motion(door)
+    for n in (30005, 75005, 120005, 200005):
+        sim.solver.update_walls(sim.control, n)
         d_engine = sim.model.walls.disp.numpy()[0]
-        d_ref, R_ref, _, _ = motion.pose(t - 0.5)
-        assert np.allclose(d_engine, d_ref, atol=1e-12)
+        d_ref, R_ref, _, _ = motion.pose((n - 5) * dt)
+        assert np.allclose(d_engine, d_ref, atol=1e-12 if d_engine.dtype == np.float64 else 1e-6)
         q = sim.model.walls.rot.numpy()[0]
-        assert abs(abs(q[3]) - np.sqrt((1.0 + np.trace(R_ref)) / 4.0)) < 1e-9
-    assert sim.model.wall_specs[0].motion.translation[0][0] == 0.5
+        assert abs(abs(q[3]) - np.sqrt((1.0 + np.trace(R_ref)) / 4.0)) < 1e-6
     with pytest.raises(ValueError, match="wall_id"):
-        sim.model.shift_motion(7, 1.0)
+        sim.start_motion(7)

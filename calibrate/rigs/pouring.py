@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..clump import sinter_template
-from ..materials import Interaction, Material
-from ..placement import random_in_box, random_in_cylinder
+from dem.clump import sinter_template
+from dem.materials import Interaction, Material
+from dem.placement import random_in_box, random_in_cylinder
 from .psd import particle_mass
 
 log = logging.getLogger(__name__)
@@ -26,7 +26,7 @@ SINTER_TEMPLATE = "sinter3"
 
 
 def add_materials(builder, matset) -> dict:
-    """Add every material of a :class:`~dem.rigs.config.MaterialSet` and all its pair
+    """Add every material of a :class:`~calibrate.rigs.config.MaterialSet` and all its pair
     interactions to ``builder``; returns ``{name: material id}``. Adds the sinter clump
     template (``"sinter3"``) if a material has that shape."""
     ids = {}
@@ -57,20 +57,20 @@ class Pool:
 
 def add_pool(builder, world: int, material, material_id: int, diameters, park=(0.0, 0.0, 0.0)) -> Pool:
     """Add waiting particles of volume-equivalent ``diameters`` (m) of ``material`` (a
-    :class:`~dem.rigs.config.MaterialSpec`) to ``builder``; sinter becomes the 3-sphere
+    :class:`~calibrate.rigs.config.MaterialSpec`, whose density they take) to ``builder``; sinter becomes the 3-sphere
     clump scaled so that its volume is that of a sphere of the diameter."""
     d = np.asarray(diameters, float)
     if d.ndim != 1 or len(d) == 0 or np.any(~np.isfinite(d)) or np.any(d <= 0):
         raise ValueError(f"diameters must be a non-empty list of positive sizes (m); got {d.size} values")
     pos = np.tile(np.asarray(park, float), (len(d), 1))
     if material.shape == "sphere":
-        ids = builder.add_spheres(world, pos, 0.5 * d, material_id, active=False)
+        ids = builder.add_spheres(world, pos, 0.5 * d, material_id, active=False, density=material.density)
         bound = 0.5 * d
     elif material.shape == "sinter3":
         tid = [t.name for t in builder.templates].index(SINTER_TEMPLATE)
         tpl = builder.templates[tid]
         s = (math.pi * d**3 / 6.0 / tpl.volume) ** (1.0 / 3.0)
-        ids = builder.add_clumps(world, tid, pos, s, material_id, active=False)
+        ids = builder.add_clumps(world, tid, pos, s, material_id, active=False, density=material.density)
         bound = s * float(np.max(np.linalg.norm(tpl.offsets, axis=1) + tpl.radii))
     else:
         raise ValueError(f"material '{material.name}' has shape {material.shape!r}; only sphere and sinter3 can be poured")

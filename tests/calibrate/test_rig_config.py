@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from dem.rigs.config import ConfigError, load_kpis, load_materials, load_rigs, rig_config_from_dict
-from dem.rigs.psd import SieveClasses, mass_fractions, particle_mass
+from calibrate.rigs.config import ConfigError, load_kpis, load_materials, load_rigs, rig_config_from_dict
+from calibrate.rigs.psd import SieveClasses, mass_fractions, particle_mass
 
 PELLET = SieveClasses((0.008, 0.010, 0.0125), (0.010, 0.0125, 0.016), (0.15, 0.50, 0.35))
 
@@ -109,12 +109,12 @@ def test_pourer_follows_the_mass_rate_without_overlaps(device):
     to within one particle, and freshly inserted particles overlap nothing."""
     from scipy.spatial import cKDTree
 
-    from dem.rigs.config import load_rig_scene
-    from dem.rigs.ledge import build_ledge
+    from calibrate.rigs import get_rig
+    from calibrate.rigs.batch import base_config, build_batch
 
-    cfg = dataclasses.replace(load_rig_scene("assets/scenes/ledge.toml"), coarse=3.0)
-    setup = build_ledge(cfg, device)
-    sim, p = setup.sim, setup.pourers[0]
+    rig = get_rig("ledge")
+    batch = build_batch(rig, [rig.default_params()], base_config(rig, coarse=3.0), device)
+    sim, p = batch.sim, batch.setups[0].pourers[0]
     mass = sim.model.host["body_mass"]
     n_steps = max(1, round(p.interval / sim.dt))
     for _ in range(6):

@@ -11,7 +11,7 @@ import tomllib
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 
-from ..validation import check_range
+from dem.validation import check_range
 from .psd import SieveClasses
 
 ASSETS = Path(__file__).resolve().parents[2] / "assets" / "paper"

@@ -25,7 +25,7 @@ def camera_dict(cam) -> dict:
 
 
 def camera_from_dict(d: dict, mm_per_px: float | None = None):
-    from ..render import Camera
+    from dem.render import Camera
 
     d = dict(d)
     if mm_per_px is not None:
@@ -111,29 +111,15 @@ def aor_from_positions(sphere_x, radii, cam, s_range, *, kind="ledge", band=BAND
     return dict(aor_deg=0.5 * (left + right), aor_left_deg=left, aor_right_deg=right)
 
 
-def active_spheres(model, state_or_snap) -> tuple[np.ndarray, np.ndarray]:
-    """Centres and radii of the active spheres of world 0 (from a state or a snapshot dict)."""
-    if isinstance(state_or_snap, dict):
-        x = state_or_snap["sphere_x"]
-        act = state_or_snap["body_active"][state_or_snap["sphere_body"]] != 0
-        r = state_or_snap["sphere_radius"]
-        w = state_or_snap["sphere_world"]
-    else:
-        x = state_or_snap.sphere_positions()
-        act = state_or_snap.active()[model.host["sphere_body"]]
-        r = model.host["sphere_radius"]
-        w = model.host["sphere_world"]
-    keep = act & (w == 0)
-    return np.asarray(x, float)[keep], np.asarray(r, float)[keep]
-
-
 def measure_image(image, cam, s_range, *, kind, band=BAND) -> dict:
     """AoR (deg) of a screenshot by :func:`imaging.measure_aor` inside the ROI ``s_range``."""
     from imaging import measure_aor
 
-    res = measure_aor(image, kind=kind, roi=roi_pixels(cam, s_range), band=band, background="exact")
+    roi = roi_pixels(cam, s_range)
+    res = measure_aor(image, kind=kind, roi=roi, band=band, background="exact")
     return dict(aor_deg=float(res.aor_deg), aor_left_deg=float(res.aor_left_deg), aor_right_deg=float(res.aor_right_deg),
-                residual_px=float(res.residual_px))
+                residual_px=float(res.residual_px), roi=[roi.x0, roi.y0, roi.x1, roi.y1], band=list(band),
+                background="exact", mm_per_px=cam.mm_per_px)
 
 
 def measure_rsd_image(image, cam, s_range, *, origin_world, tile, min_occupancy) -> dict:
@@ -147,3 +133,28 @@ def measure_rsd_image(image, cam, s_range, *, origin_world, tile, min_occupancy)
                       background="exact")
     return dict(rsd_pellet=float(res.rsd_pellet), rsd_sinter=float(res.rsd_sinter), lacey=float(res.lacey),
                 tiles_kept=int(getattr(res, "tiles_kept", -1)))
+
+
+def measure_slope(image, spheres, setup, kind: str) -> dict:
+    """``aor`` (image), ``aor_positions`` and, for a heap, ``aor_left`` / ``aor_right`` of
+    one world; the image measurement's details (ROI, band, background mode) under
+    ``image``. A measurement that fails gives no KPI and its reason under ``errors``."""
+    out, errors = {}, {}
+    try:
+        img = measure_image(image, setup.camera, setup.s_range, kind=kind)
+        out["aor"] = img["aor_deg"]
+        if kind == "heap":
+            out["aor_left"], out["aor_right"] = img["aor_left_deg"], img["aor_right_deg"]
+        out["image"] = img
+    except Exception as e:  # an imaging error is this world's result, not the batch's
+        errors["aor"] = f"{type(e).__name__}: {e}"
+    try:
+        pos = aor_from_positions(*spheres, setup.camera, setup.s_range, kind=kind)
+        out["aor_positions"] = pos["aor_deg"]
+        if kind == "heap":
+            out["aor_positions_left"], out["aor_positions_right"] = pos["aor_left_deg"], pos["aor_right_deg"]
+    except ValueError as e:
+        errors["aor_positions"] = str(e)
+    if errors:
+        out["errors"] = errors
+    return out
