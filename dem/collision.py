@@ -11,7 +11,13 @@ one clump are never paired.
 The list is rebuilt when a sphere has moved more than ``skin / 2`` since the last
 build (or a body was removed); contact history is carried over to the new list
 by matching partners.
+
+The list has a fixed capacity and a device-side status (length and overflow flag): a
+rebuild that fits allocates nothing and reads nothing back, so that it can run inside a
+captured CUDA graph; only an overflow needs the host (see :class:`PairList`).
 """
+
+import logging
 
 import numpy as np
 import warp as wp
@@ -20,8 +26,15 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 
 from .layout import Kinematics, Spheres
-from .launch import launch_chunked
+from .launch import LaunchCache
 from .precision import real, vec3
+
+log = logging.getLogger(__name__)
+
+TOTAL = wp.constant(0)  # status[TOTAL]: pairs in the list (also when they did not fit)
+OVERFLOW = wp.constant(1)  # status[OVERFLOW]: 1 once a build did not fit, until the host has grown the list
+GROWTH = 1.5  # capacity after an overflow: GROWTH * needed + GROWTH_PAD
+GROWTH_PAD = 256
 
 
 @wp.func
@@ -92,6 +105,7 @@ def _search(
     sorted_w: wp.array(dtype=wp.int32),
     sorted_b: wp.array(dtype=wp.int32),
     fill: wp.int32,
+    status: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
@@ -106,7 +120,10 @@ def _search(
     chunk: int,
 ):
     """Count (fill = 0) or list (fill = 1) the partners of owner spheres tid*chunk ...;
-    when listing, carry each pair's history over from the old list."""
+    when listing, carry each pair's history over from the old list. Listing is skipped
+    when the list would not fit (status[TOTAL] > capacity of ``nbr``)."""
+    if fill != 0 and status[TOTAL] > nbr.shape[0]:
+        return
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
         bi = sp.body[i]
@@ -158,6 +175,17 @@ def _search(
 
 
 @wp.kernel
+def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32), n: wp.int32,
+                nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32)):
+    """The list's length after the scan of the counts; raise the (sticky) overflow flag if
+    it exceeds the capacity (the length of ``nbr``)."""
+    total = offsets[n - 1] + counts[n - 1]
+    status[TOTAL] = total
+    if total > nbr.shape[0]:
+        status[OVERFLOW] = 1
+
+
+@wp.kernel
 def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
                            n_spheres: int, chunk: int):
     first = wp.tid() * chunk
@@ -167,7 +195,31 @@ def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_sk
 
 
 class PairList:
-    """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners).
+    """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners),
+    of fixed capacity.
+
+    All arrays are allocated up front, at a capacity of partner slots; the pair history
+    of a state (``state.pair_xi``, ``state.pair_mr``) is sized to the same capacity. A
+    rebuild runs entirely on the device: hash and sort the spheres, copy the old list and
+    history aside, count each owner's partners, scan the counts, write the length into
+    ``status[TOTAL]`` and, if it exceeds the capacity, set ``status[OVERFLOW]``; the fill
+    pass is skipped on the device when the list does not fit, so that the old history stays
+    intact in the copies.
+
+    Overflow handling: :meth:`rebuild` with ``check=True`` (the eager path on every device;
+    on the CPU the read is a cheap view) reads the status once after the build and, on an
+    overflow, calls :meth:`recover`: grow every list array to ``GROWTH`` times the needed
+    length plus ``GROWTH_PAD`` (the old list and history are kept), and run the fill pass
+    again. The result is the list that a large enough capacity would have given, slot for
+    slot.
+
+    In a captured CUDA graph (k steps per launch), the rebuild is captured with
+    ``check=False``; the kernels of the steps after it read ``status[OVERFLOW]`` (like the
+    health flags) and do nothing once it is set, so the graph's remaining steps are void.
+    The host reads the status once per graph launch; on an overflow it calls
+    :meth:`recover` on the state of the step that overflowed, clears the launch
+    recordings, re-captures the graph (the arrays were replaced, so their pointers changed),
+    and runs the remaining steps. Without an overflow no array is ever replaced.
 
     Parameters
     ----------
@@ -176,9 +228,14 @@ class PairList:
         Extra search distance (m); the list is valid until a sphere moves skin / 2.
     cell_size : float, optional
         Grid cell edge (m); default: the median sphere diameter plus the skin.
+    capacity : int, optional
+        Initial number of partner slots; default one per sphere (grown on overflow).
+    launcher : dem.launch.LaunchCache, optional
+        Launches the kernels (the engine's launch policy); default a cache of its own.
     """
 
-    def __init__(self, model, skin: float, cell_size: float | None = None):
+    def __init__(self, model, skin: float, cell_size: float | None = None, capacity: int | None = None,
+                 launcher: LaunchCache | None = None):
         self.model = model
         dev = model.device
         ns = model.n_spheres
@@ -186,6 +243,7 @@ class PairList:
         if cell_size is None:
             cell_size = 2.0 * float(np.median(model.host["sphere_radius"])) + self.skin if ns else 1.0
         self.cell_size = float(cell_size)
+        self.launcher = launcher if launcher is not None else LaunchCache(dev)
         table = 1
         while table < 2 * max(ns, 1):
             table *= 2
@@ -201,50 +259,111 @@ class PairList:
         self._sorted_b = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.offsets = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.counts = wp.zeros(ns, dtype=wp.int32, device=dev)
-        self.nbr = wp.zeros(0, dtype=wp.int32, device=dev)
         self._old_offsets = wp.zeros(ns, dtype=wp.int32, device=dev)
         self._old_counts = wp.zeros(ns, dtype=wp.int32, device=dev)
-        self.total = 0
+        self.status = wp.zeros(2, dtype=wp.int32, device=dev)
+        self.capacity = 0
+        self.nbr = self._old_nbr = None
+        self._old_xi = self._old_mr = None
+        self._allocate(max(int(capacity) if capacity is not None else ns, 1))
         self.builds = 0
+        self.overflows = 0
         self.valid = False
 
-    def rebuild(self, state):
-        """Rebuild the list from ``state``'s sphere positions and remap its pair history."""
+    def _allocate(self, capacity: int):
+        """(Re)allocate the slot arrays at ``capacity``, keeping the saved old list and history."""
+        dev = self.model.device
+        keep = self.capacity
+
+        def grown(old, dtype):
+            new = wp.zeros(capacity, dtype=dtype, device=dev)
+            if old is not None and keep:
+                wp.copy(new, old, count=min(keep, capacity))
+            return new
+
+        self.nbr = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self._old_nbr = grown(self._old_nbr, wp.int32)
+        self._old_xi = grown(self._old_xi, vec3)
+        self._old_mr = grown(self._old_mr, vec3)
+        self.capacity = capacity
+
+    def reserve(self, capacity: int):
+        """Grow the capacity to at least ``capacity`` slots now (the list must be rebuilt after)."""
+        if capacity > self.capacity:
+            self._allocate(int(capacity))
+            self.valid = False
+
+    @property
+    def total(self) -> int:
+        """Pairs in the list (a read from the device)."""
+        return int(self.status.numpy()[0])
+
+    def arrays(self) -> dict:
+        """Every device array of the list, by name (for checks that nothing was reallocated)."""
+        return {k: v for k, v in vars(self).items() if isinstance(v, wp.array)}
+
+    def rebuild(self, state, check: bool = True) -> bool:
+        """Rebuild the list from ``state``'s sphere positions and remap its pair history.
+
+        With ``check`` (default) the overflow flag is read and an overflow handled at once
+        (:meth:`recover`); without, the caller must read ``status`` later (a graph).
+        Returns whether the list overflowed (always False without ``check``)."""
         m = self.model
         ns = m.n_spheres
-        dev = m.device
         if ns == 0:
             self.valid = True
-            return
+            return False
+        L = self.launcher
+        state.ensure_pair_capacity(self.capacity, keep=True)
         inv_h = 1.0 / self.cell_size
-        wp.launch(_hash_spheres, ns, inputs=[state.kin, m.spheres, inv_h, self.mask, self.keys, self.values, self.x_ref],
-                  device=dev)
+        L.launch(_hash_spheres, ns, [state.kin, m.spheres, inv_h, self.mask, self.keys, self.values, self.x_ref])
         wp.utils.radix_sort_pairs(self.keys, self.values, ns)
         self.cell_start.zero_()
         self.cell_end.zero_()
-        wp.launch(_cell_ranges, ns, inputs=[self.keys, ns, self.cell_start, self.cell_end], device=dev)
-        sorted_data = [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]
-        wp.launch(_gather_sorted, ns, inputs=[state.kin, m.spheres, self.values] + sorted_data, device=dev)
-        # keep the old list for the history transfer
-        self._old_offsets, self.offsets = self.offsets, self._old_offsets
-        self._old_counts, self.counts = self.counts, self._old_counts
-        old_nbr = self.nbr
+        L.launch(_cell_ranges, ns, [self.keys, ns, self.cell_start, self.cell_end])
+        L.launch(_gather_sorted, ns, [state.kin, m.spheres, self.values] + self._sorted())
+        # keep the old list and its history for the transfer (fixed arrays: copies, not swaps)
+        wp.copy(self._old_offsets, self.offsets)
+        wp.copy(self._old_counts, self.counts)
+        wp.copy(self._old_nbr, self.nbr)
+        wp.copy(self._old_xi, state.pair_xi, count=self.capacity)
+        wp.copy(self._old_mr, state.pair_mr, count=self.capacity)
         if not self.valid:
             self._old_counts.zero_()
-        args = [state.kin, m.spheres, inv_h, self.skin, self.mask, self.cell_start, self.cell_end, self.values] + sorted_data
-        hist = [self._old_offsets, self._old_counts, old_nbr, state.pair_xi, state.pair_mr]
-        launch_chunked(_search, ns, args + [0, self.counts, self.offsets, old_nbr] + hist + [state.pair_xi, state.pair_mr], dev)
+        L.chunked(_search, ns, self._search_args(state, 0))
         wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
-        last = np.concatenate([self.offsets[ns - 1:].numpy(), self.counts[ns - 1:].numpy()])
-        total = int(last[0] + last[1])
-        self.nbr = wp.zeros(max(total, 1), dtype=wp.int32, device=dev)
-        new_xi = wp.zeros(max(total, 1), dtype=vec3, device=dev)
-        new_mr = wp.zeros(max(total, 1), dtype=vec3, device=dev)
-        launch_chunked(_search, ns, args + [1, self.counts, self.offsets, self.nbr] + hist + [new_xi, new_mr], dev)
-        state.pair_xi, state.pair_mr = new_xi, new_mr
-        self.total = total
+        L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
+        L.chunked(_search, ns, self._search_args(state, 1))
         self.builds += 1
         self.valid = True
+        return self.recover(state) if check else False
+
+    def _sorted(self) -> list:
+        return [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]
+
+    def _search_args(self, state, fill: int) -> list:
+        m = self.model
+        return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start, self.cell_end,
+                 self.values] + self._sorted()
+                + [fill, self.status, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
+                   self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
+
+    def recover(self, state) -> bool:
+        """After a rebuild of ``state``'s list: if it overflowed (a host read of ``status``),
+        grow the list and ``state``'s history with headroom and fill the list again; returns
+        whether it did. The launch recordings of the list's arrays are forgotten then."""
+        status = self.status.numpy()
+        if status[1] == 0:
+            return False
+        need = int(status[0])
+        self._allocate(int(GROWTH * need) + GROWTH_PAD)
+        state.ensure_pair_capacity(self.capacity)  # contents not kept: the old history is in the copies
+        self.launcher.clear()
+        self.launcher.chunked(_search, self.model.n_spheres, self._search_args(state, 1))
+        self.status.assign(np.array([need, 0], dtype=np.int32))
+        self.overflows += 1
+        log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)
+        return True
 
     def needs_rebuild(self, state, flags, cache) -> None:
         """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build

@@ -395,12 +395,13 @@ def wall_candidates(
 def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
-    near: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
-    n_near: int, chunk: int,
+    near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32),
+    ncand: wp.array(dtype=wp.int32), capacity: int, chunk: int,
 ):
-    """Wall contacts of the spheres listed in ``near`` (those with nearby walls)."""
+    """Wall contacts of the spheres listed in ``near`` (those with nearby walls); launched
+    over the list's ``capacity``, the threads past ``near_count[0]`` do nothing."""
     first = wp.tid() * chunk
-    for m in range(first, wp.min(first + chunk, n_near)):
+    for m in range(first, wp.min(first + chunk, wp.min(near_count[0], capacity))):
         s = near[m]
         nc = ncand[s]
         nslot = int(0)
@@ -433,7 +434,12 @@ def near_wall_flags(ncand: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int
 
 
 @wp.kernel
-def near_wall_scatter(flag: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.int32)):
+def near_wall_scatter(flag: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.int32),
+                      near_count: wp.array(dtype=wp.int32)):
+    """List the flagged spheres at their scanned positions; the last thread writes the
+    list's length (on the device: no read-back)."""
     s = wp.tid()
     if flag[s] != 0:
         near[pos[s]] = s
+    if s == flag.shape[0] - 1:
+        near_count[0] = pos[s] + flag[s]

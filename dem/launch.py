@@ -1,20 +1,44 @@
-"""Kernel launch helpers shared by the engine's stages."""
+"""Launch policy of the engine: how many threads a kernel gets, and how launches are replayed.
+
+Every stage launches its kernels through a :class:`LaunchCache`, which owns the
+device-dependent choices, so that kernel bodies and callers stay the same on every device:
+
+- *chunked* kernels (last two arguments: element count and chunk) loop over ``chunk``
+  elements per thread; :func:`chunk_size` is 1 on CUDA (one thread per element) and
+  :data:`CPU_CHUNK` on the CPU, where every thread copies the kernel's arguments;
+- *element-wise* kernels get one thread per element on every device;
+- ``block_dim`` (CUDA threads per block) applies to CUDA only;
+- launches are recorded once per argument tuple and replayed (see :class:`LaunchCache`).
+
+Kernels launched over a list of fixed capacity whose length lives on the device (the
+spheres near walls, say) are launched over the capacity and exit early past the device
+count, so that no host value is needed when the list changes: the launch can be captured
+in a CUDA graph. A graph policy (capture k steps, replay) belongs here as well.
+"""
 
 import warp as wp
+
+CPU_CHUNK = 64  # elements per CPU thread
 
 
 def chunk_size(device) -> int:
     """Elements per thread: 1 on a GPU; on the CPU, where every thread copies the
     kernel's arguments, a chunk of elements amortises that copy."""
-    return 1 if device.is_cuda else 64
+    return 1 if device.is_cuda else CPU_CHUNK
+
+
+def chunked_dim(device, n: int) -> tuple[int, int]:
+    """Threads and chunk size for a chunked kernel over ``n`` elements."""
+    c = chunk_size(device)
+    return (n + c - 1) // c, c
 
 
 def launch_chunked(kernel, n: int, inputs: list, device):
     """Launch ``kernel``, whose last two arguments are the element count and the
-    chunk size, over ``n`` elements."""
-    c = chunk_size(device)
+    chunk size, over ``n`` elements (without recording)."""
+    dim, c = chunked_dim(device, n)
     if n > 0:
-        wp.launch(kernel, (n + c - 1) // c, inputs=inputs + [n, c], device=device)
+        wp.launch(kernel, dim, inputs=inputs + [n, c], device=device)
 
 
 class LaunchCache:
@@ -29,8 +53,8 @@ class LaunchCache:
     """
 
     def __init__(self, device, block_dim: int = 256):
-        self.device = device
-        self._block = {"block_dim": block_dim} if device.is_cuda else {}
+        self.device = wp.get_device(device)
+        self._block = {"block_dim": block_dim} if self.device.is_cuda else {}
         self._cmds: dict = {}
 
     @staticmethod
@@ -39,9 +63,9 @@ class LaunchCache:
                       for i, a in enumerate(inputs)])
 
     def launch(self, kernel, dim, inputs: list, vary: int | None = None):
-        """Launch ``kernel`` over ``dim`` threads; ``vary`` is the index of a scalar
-        argument (a time, say) that changes from call to call: it is left out of the
-        recording's key and set anew at every replay."""
+        """Launch ``kernel`` over ``dim`` threads (one per element); ``vary`` is the index
+        of a scalar argument (a time, say) that changes from call to call: it is left out
+        of the recording's key and set anew at every replay."""
         key = (kernel.key, dim, self._signature(inputs, vary))
         hit = self._cmds.get(key)
         if hit is None:
@@ -57,6 +81,6 @@ class LaunchCache:
 
     def chunked(self, kernel, n: int, inputs: list):
         """As :func:`launch_chunked`, through the cache."""
-        c = chunk_size(self.device)
+        dim, c = chunked_dim(self.device, n)
         if n > 0:
-            self.launch(kernel, (n + c - 1) // c, inputs + [n, c])
+            self.launch(kernel, dim, inputs + [n, c])

@@ -18,6 +18,7 @@ into the world)::
             loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr
             pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
             wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
+            (pair_nbr, pair_xi, pair_mr: the n_pairs listed pairs, not the list's spare capacity)
 
 Examples
 --------
@@ -111,20 +112,24 @@ class SnapshotWriter:
         st = self.sim.state
         sv = self.sim.solver
         p = sv.pairs
+        n_pairs = p.total
         data = {
             "loads_f": st.loads.f, "loads_t": st.loads.t,
             "wall_count": st.wall_hist.count, "wall_id": st.wall_hist.wall, "wall_sub": st.wall_hist.sub,
             "wall_xi": st.wall_hist.xi, "wall_mr": st.wall_hist.mr,
-            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_nbr": p.nbr, "pair_x_ref": p.x_ref,
-            "pair_xi": st.pair_xi, "pair_mr": st.pair_mr,
+            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref,
             "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
         }
+        data = {key: arr.numpy() for key, arr in data.items()}
+        # the listed pairs only, not the rest of the list's capacity
+        data.update(pair_nbr=p.nbr.numpy()[:n_pairs], pair_xi=st.pair_xi.numpy()[:n_pairs],
+                    pair_mr=st.pair_mr.numpy()[:n_pairs])
         for key, arr in data.items():
-            r.create_dataset(key, data=arr.numpy(), compression="gzip", compression_opts=1)
+            r.create_dataset(key, data=arr, compression="gzip", compression_opts=1)
         r.attrs["pairs_valid"] = p.valid
         r.attrs["rebuild_pending"] = sv._rebuild
         r.attrs["forces_valid"] = sv._forces_valid
-        r.attrs["n_pairs"] = p.total
+        r.attrs["n_pairs"] = n_pairs
         r.attrs["n_near"] = sv.n_near
         r.attrs["pair_builds"] = p.builds
 
@@ -219,16 +224,26 @@ def restore(sim, path, step: int | None = None):
         put(p.offsets, r["pair_offsets"])
         put(p.counts, r["pair_counts"])
         put(p.x_ref, r["pair_x_ref"])
-        p.nbr = wp.array(r["pair_nbr"][()], dtype=wp.int32, device=dev)
-        st.pair_xi = wp.array(r["pair_xi"][()], dtype=st.pair_xi.dtype, device=dev)
-        st.pair_mr = wp.array(r["pair_mr"][()], dtype=st.pair_mr.dtype, device=dev)
-        p.total = int(r.attrs["n_pairs"])
+        # into the list's fixed-capacity arrays (grown first if the file's list is longer)
+        n_pairs = int(r.attrs["n_pairs"])
+        p.reserve(n_pairs)
+        st.ensure_pair_capacity(p.capacity)
+
+        def put_head(dst, src):
+            src = src[()][:n_pairs]
+            if len(src):
+                wp.copy(dst, wp.array(src, dtype=dst.dtype, device=dev), count=len(src))
+
+        put_head(p.nbr, r["pair_nbr"])
+        put_head(st.pair_xi, r["pair_xi"])
+        put_head(st.pair_mr, r["pair_mr"])
+        p.status.assign(np.array([n_pairs, 0], dtype=np.int32))
         p.valid = bool(r.attrs["pairs_valid"])
         p.builds = int(r.attrs["pair_builds"])
         put(sv.wall_cand, r["wall_cand"])
         put(sv.wall_ncand, r["wall_ncand"])
         put(sv.near, r["near"])
-        sv.n_near = int(r.attrs["n_near"])
+        sv.near_count.assign(np.array([int(r.attrs["n_near"])], dtype=np.int32))
         sv._rebuild = bool(r.attrs["rebuild_pending"])
         sv._forces_valid = bool(r.attrs["forces_valid"])
         sv._cache.clear()

@@ -56,6 +56,10 @@ class SolverOptions:
         Neighbour-list skin (m); default 0.4 of the smallest sphere radius.
     cell_size : float, optional
         Grid cell edge (m); default median diameter + skin.
+    pair_capacity : int, optional
+        Initial capacity of the neighbour list (partner slots); default one per sphere. The
+        list grows by itself when a rebuild does not fit; a capacity large enough from the
+        start saves those regrowths (and, on a GPU, the graph captures they cost).
     block_dim : int
         CUDA threads per block of the contact and integration kernels (a multiple of 32
         from 32 to 1024; default 256). A tuning knob for the GPU: results do not depend on
@@ -73,6 +77,7 @@ class SolverOptions:
     kr_factor: float = 2.25
     skin: float | None = None
     cell_size: float | None = None
+    pair_capacity: int | None = None
     block_dim: int = 256
 
     def __post_init__(self):
@@ -86,6 +91,8 @@ class SolverOptions:
             check_positive("skin", self.skin)
         if self.cell_size is not None:
             check_positive("cell_size", self.cell_size)
+        if self.pair_capacity is not None:
+            check_positive("pair_capacity", self.pair_capacity)
         if not isinstance(self.block_dim, int) or self.block_dim % 32 or not 32 <= self.block_dim <= 1024:
             raise ValueError(f"block_dim = {self.block_dim!r} is not allowed; use a multiple of 32 from 32 to 1024")
 
@@ -109,7 +116,8 @@ class Solver:
                 raise ValueError("dt must be given for a model without particles")
             self.dt = opt.dt
         skin = opt.skin if opt.skin is not None else 0.4 * (model.min_radius or 1.0)
-        self.pairs = PairList(model, skin, opt.cell_size)
+        self._cache = LaunchCache(model.device, block_dim=opt.block_dim)
+        self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache)
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
         co.coulomb_spring_only = 1 if opt.coulomb_spring_only else 0
@@ -120,16 +128,18 @@ class Solver:
         self.contact_options = co
         self.gravity = vec3(*model.gravity)
         dev = model.device
+        # wall-candidate lists, of fixed size: up to MAX_WALL_CANDIDATES walls per sphere (more:
+        # ncand = -1, every wall of the world is checked), the spheres near walls in ``near``,
+        # their number on the device in ``near_count`` (wall_forces runs over the capacity)
         self.wall_cand = wp.zeros(max(model.n_spheres, 1) * contacts.MAX_WALL_CANDIDATES, dtype=wp.int32, device=dev)
         self.wall_ncand = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self._near_flag = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self._near_pos = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.near = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
-        self.n_near = 0
+        self.near_count = wp.zeros(1, dtype=wp.int32, device=dev)
         self._flags = wp.zeros(4, dtype=wp.int32, device=dev)
         self._rebuild = True
         self._forces_valid = False
-        self._cache = LaunchCache(dev, block_dim=opt.block_dim)
 
     # ---------------------------------------------------------------- stages
     def update_walls(self, t: float):
@@ -137,25 +147,34 @@ class Solver:
         if m.n_walls and m.has_moving_walls:
             self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, t], vary=1)
 
-    def rebuild_lists(self, state, spare):
+    def rebuild_lists(self, state, spare, check: bool = True):
         """Rebuild the neighbour list and the list of spheres near walls from ``state``
-        (``spare`` is the other buffer, whose wall-contact counts are cleared too)."""
+        (``spare`` is the other buffer, whose wall-contact counts are cleared too).
+
+        Nothing is allocated and nothing read back unless the neighbour list overflows: with
+        ``check`` (eager stepping) the overflow flag is read and handled here; without (a
+        captured graph), the caller reads ``self.pairs.status`` and calls
+        ``self.pairs.recover(state)`` (see :class:`dem.collision.PairList`)."""
         m = self.model
-        self.pairs.rebuild(state)
+        self.pairs.rebuild(state, check=check)
+        spare.ensure_pair_capacity(self.pairs.capacity)
         if m.n_walls and m.n_spheres:
             self.update_walls(state.time)
             if m.has_moving_walls:
                 wp.copy(m.walls.path_ref, m.walls.path)
-            wp.launch(contacts.wall_candidates, m.n_spheres,
-                      inputs=[state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
-                              self.contact_options, state.loads, self.wall_cand, self.wall_ncand], device=m.device)
-            wp.launch(contacts.near_wall_flags, m.n_spheres,
-                      inputs=[self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist], device=m.device)
-            wp.utils.array_scan(self._near_flag, self._near_pos, inclusive=False)
-            wp.launch(contacts.near_wall_scatter, m.n_spheres, inputs=[self._near_flag, self._near_pos, self.near],
-                      device=m.device)
+            L = self._cache
             ns = m.n_spheres
-            self.n_near = int(self._near_pos[ns - 1:].numpy()[0] + self._near_flag[ns - 1:].numpy()[0])
+            L.launch(contacts.wall_candidates, ns,
+                     [state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
+                      self.contact_options, state.loads, self.wall_cand, self.wall_ncand])
+            L.launch(contacts.near_wall_flags, ns, [self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist])
+            wp.utils.array_scan(self._near_flag, self._near_pos, inclusive=False)
+            L.launch(contacts.near_wall_scatter, ns, [self._near_flag, self._near_pos, self.near, self.near_count])
+
+    @property
+    def n_near(self) -> int:
+        """Spheres in the near-wall list (a read from the device)."""
+        return int(self.near_count.numpy()[0])
 
     def compute_loads(self, kin_state, hist_in, hist_out, loads_state):
         """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
@@ -164,7 +183,7 @@ class Solver:
         loads_state.loads.t.zero_()
         if m.n_walls:
             m.walls.force.zero_()
-        hist_out.ensure_pair_capacity(self.pairs.total)
+        hist_out.ensure_pair_capacity(self.pairs.capacity)
         if m.n_spheres == 0:
             return
         p = self.pairs
@@ -173,10 +192,11 @@ class Solver:
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
                         loads_state.loads])
         if m.n_walls:
-            self._cache.chunked(contacts.wall_forces, self.n_near,
+            # over the list's capacity: the kernel stops at the device count, no host value needed
+            self._cache.chunked(contacts.wall_forces, m.n_spheres,
                            [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
-                            self.dt, self.contact_options, loads_state.loads, self.near, self.wall_cand,
-                            self.wall_ncand])
+                            self.dt, self.contact_options, loads_state.loads, self.near, self.near_count,
+                            self.wall_cand, self.wall_ncand])
 
     def step(self, state_in, state_out):
         """Advance ``state_in`` by ``self.dt`` into ``state_out``."""

@@ -75,12 +75,19 @@ class State:
             st.kin.sphere_x.assign(wp.array(xs, dtype=vec3, device=dev))
         return st
 
-    def ensure_pair_capacity(self, n: int):
-        """Grow the pair-history arrays to hold at least ``n`` entries (contents not kept)."""
-        if self.pair_xi.shape[0] < n:
-            cap = max(n, int(1.25 * self.pair_xi.shape[0]) + 16)
-            self.pair_xi = wp.zeros(cap, dtype=vec3, device=self.device)
-            self.pair_mr = wp.zeros(cap, dtype=vec3, device=self.device)
+    def ensure_pair_capacity(self, n: int, keep: bool = False):
+        """Grow the pair-history arrays to hold at least ``n`` entries (the neighbour list's
+        capacity); their contents are kept only with ``keep``. Does nothing (allocates
+        nothing) when they are large enough, which is every step without a list overflow."""
+        have = self.pair_xi.shape[0]
+        if have < n:
+            cap = max(n, int(1.25 * have) + 16)
+            xi = wp.zeros(cap, dtype=vec3, device=self.device)
+            mr = wp.zeros(cap, dtype=vec3, device=self.device)
+            if keep and have:
+                wp.copy(xi, self.pair_xi, count=have)
+                wp.copy(mr, self.pair_mr, count=have)
+            self.pair_xi, self.pair_mr = xi, mr
 
     # ---------------------------------------------------------------- host views
     def positions(self) -> np.ndarray:
