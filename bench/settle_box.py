@@ -1,17 +1,20 @@
 """settle-box benchmark of design/benchmarks.md: N = n^3 spheres settling in a closed box.
 
-    python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W]
+    python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W] [--profile]
 
 Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
 (float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the line says which.)
 """
 
 import argparse
+import contextlib
 import logging
 import time
 
 import numpy as np
 import warp as wp
+
+from stage_timer import StageTimer
 
 from dem.builder import ModelBuilder
 from dem.diagnostics import contact_counts, kinetic_energy
@@ -22,6 +25,7 @@ from dem.solver import SolverOptions
 
 D = 0.010
 SPACING = 1.2 * D
+log = logging.getLogger("settle_box")
 
 
 def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None):
@@ -61,6 +65,8 @@ def main():
     ap.add_argument("--worlds", type=int, default=1)
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--block-dim", type=int, default=256, help="CUDA threads per block (SolverOptions.block_dim)")
+    ap.add_argument("--profile", action="store_true",
+                    help="time every kernel and stage of the measured steps (bench/stage_timer.py) and log a table")
     ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -74,10 +80,15 @@ def main():
     sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim))
     sim.advance(args.warmup)
     wp.synchronize_device(model.device)
-    t0 = time.perf_counter()
-    sim.advance(args.steps - args.warmup)
-    wp.synchronize_device(model.device)
-    wall = time.perf_counter() - t0
+    timer = StageTimer(model.device) if args.profile else contextlib.nullcontext()
+    with timer:
+        t0 = time.perf_counter()
+        sim.advance(args.steps - args.warmup)
+        wp.synchronize_device(model.device)
+        wall = time.perf_counter() - t0
+    if args.profile:
+        log.warning("stage times over %d steps (%.2f s):\n%s", args.steps - args.warmup, wall,
+                    timer.report(wall, args.steps - args.warmup))
     psps = args.n * args.worlds * (args.steps - args.warmup) / wall
     pairs, _ = contact_counts(sim)
     ke = kinetic_energy(model, sim.state) / args.worlds

@@ -1,0 +1,66 @@
+#!/usr/bin/env bash
+# settle-box side by side: segcal (CPU, one process) and LIGGGHTS 3.8 (one process), at the
+# same time on two cores of this machine, as ../shared/design/benchmarks.md asks; prints both
+# psps and the ratio segcal / LIGGGHTS.
+#
+#   bash bench/liggghts_ratio.sh [N] [STEPS]          (defaults 27000 5000)
+#
+# Needs `liggghts` (Debian: apt-get install -y liggghts) and the peers' case in
+# ../shared/peers/ (settle-box.in, make_init.py), or PEERS=/path/to/peers.
+# PYTHON (default: the project's .venv) runs segcal from this checkout (PYTHONPATH is set to it,
+# so the worktree's dem/ is measured, not an installed one). Each process is pinned to its own
+# core with taskset (CORES="0 1"). LIGGGHTS is run again and again while segcal runs, so that
+# both cores stay busy all the time; its figure is the median of the runs that ended while
+# segcal was running. Work files go to WORK (default: a temporary directory).
+set -euo pipefail
+
+N=${1:-27000}
+STEPS=${2:-5000}
+ROOT=$(cd "$(dirname "$0")/.." && pwd)
+PEERS=${PEERS:-$ROOT/../shared/peers}
+[ -d "$PEERS" ] || PEERS=/work/shared/peers
+PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
+[ -x "$PYTHON" ] || PYTHON=/work/main/.venv/bin/python
+read -r CORE_A CORE_B <<< "${CORES:-0 1}"
+WORK=${WORK:-$(mktemp -d)}
+command -v liggghts > /dev/null || { echo "liggghts not found (apt-get install -y liggghts)" >&2; exit 1; }
+
+cd "$WORK"
+python3 "$PEERS/make_init.py" "$N" init.data > /dev/null
+# compile segcal's kernels first (a short run), so that the timed run starts at once
+PYTHONPATH=$ROOT "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n 1000 --steps 40 > /dev/null
+
+PYTHONPATH=$ROOT taskset -c "$CORE_A" "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n "$N" --steps "$STEPS" \
+    > segcal.txt 2> segcal.err &
+SEG=$!
+runs=0
+: > liggghts_loops.txt
+while kill -0 "$SEG" 2> /dev/null; do
+    runs=$((runs + 1))
+    taskset -c "$CORE_B" liggghts -var datafile init.data -var steps "$STEPS" -in "$PEERS/settle-box.in" \
+        -log "liggghts_$runs.log" -echo none > "liggghts_$runs.out" 2>&1
+    if kill -0 "$SEG" 2> /dev/null; then  # ended while segcal still ran: a side-by-side figure
+        grep "^Loop time" "liggghts_$runs.log" | awk '{print $4}' >> liggghts_loops.txt
+    fi
+done
+wait "$SEG"
+BENCH=$(grep '^BENCH' segcal.txt)
+echo "$BENCH"
+SEG_PSPS=$(sed -n 's/.* psps=\([^ ]*\).*/\1/p' <<< "$BENCH")
+if [ ! -s liggghts_loops.txt ]; then
+    # segcal finished first: the first LIGGGHTS run overlapped it for most of its time
+    grep "^Loop time" liggghts_1.log | awk '{print $4}' >> liggghts_loops.txt
+fi
+awk '$1 == "Step" {f=1; next} /^Loop time/{f=0} f && NF == 7 {last=$0} END{split(last, c);
+     printf "LIGGGHTS step %s: ke %s J (translation) + %s J (rotation), contacts per particle %s\n", c[1], c[3], c[4], c[6]}' \
+    liggghts_1.log
+python3 - "$N" "$STEPS" "$SEG_PSPS" liggghts_loops.txt <<'EOF'
+import statistics, sys
+n, steps, seg = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
+loops = [float(x) for x in open(sys.argv[4]).read().split()]
+lig = [n * steps / t for t in loops]
+med = statistics.median(lig)
+print(f"LIGGGHTS psps={med:.3g} (median of {len(lig)} side-by-side runs: {', '.join(f'{p:.3g}' for p in lig)})")
+print(f"RATIO segcal/LIGGGHTS = {seg / med:.3f}  (segcal psps={seg:.3g}, N={n}, steps={steps})")
+EOF
+echo "work files: $WORK"
