@@ -8,8 +8,9 @@
 # Needs `liggghts` (Debian: apt-get install -y liggghts) and the peers' case in
 # ../shared/peers/ (settle-box.in, make_init.py), or PEERS=/path/to/peers.
 # PYTHON (default: the project's .venv) runs segcal from this checkout (PYTHONPATH is set to it,
-# so the worktree's dem/ is measured, not an installed one). Each process is pinned to its own
-# core with taskset (CORES="0 1"). LIGGGHTS is run again and again while segcal runs, so that
+# so the worktree's dem/ is measured, not an installed one). CORES="0 1" pins the two processes
+# to those cores with taskset (default: no pinning; on a machine shared with other jobs, pinning
+# can leave one of them on a busy core). LIGGGHTS is run again and again while segcal runs, so that
 # both cores stay busy all the time; its figure is the median of the runs that ended while
 # segcal was running. Work files go to WORK (default: a temporary directory).
 set -euo pipefail
@@ -21,7 +22,11 @@ PEERS=${PEERS:-$ROOT/../shared/peers}
 [ -d "$PEERS" ] || PEERS=/work/shared/peers
 PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
 [ -x "$PYTHON" ] || PYTHON=/work/main/.venv/bin/python
-read -r CORE_A CORE_B <<< "${CORES:-0 1}"
+PIN_A=() PIN_B=()
+if [ -n "${CORES:-}" ]; then
+    read -r CORE_A CORE_B <<< "$CORES"
+    PIN_A=(taskset -c "$CORE_A") PIN_B=(taskset -c "$CORE_B")
+fi
 WORK=${WORK:-$(mktemp -d)}
 command -v liggghts > /dev/null || { echo "liggghts not found (apt-get install -y liggghts)" >&2; exit 1; }
 
@@ -30,14 +35,14 @@ python3 "$PEERS/make_init.py" "$N" init.data > /dev/null
 # compile segcal's kernels first (a short run), so that the timed run starts at once
 PYTHONPATH=$ROOT "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n 1000 --steps 40 > /dev/null
 
-PYTHONPATH=$ROOT taskset -c "$CORE_A" "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n "$N" --steps "$STEPS" \
+PYTHONPATH=$ROOT "${PIN_A[@]}" "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n "$N" --steps "$STEPS" \
     > segcal.txt 2> segcal.err &
 SEG=$!
 runs=0
 : > liggghts_loops.txt
 while kill -0 "$SEG" 2> /dev/null; do
     runs=$((runs + 1))
-    taskset -c "$CORE_B" liggghts -var datafile init.data -var steps "$STEPS" -in "$PEERS/settle-box.in" \
+    "${PIN_B[@]}" liggghts -var datafile init.data -var steps "$STEPS" -in "$PEERS/settle-box.in" \
         -log "liggghts_$runs.log" -echo none > "liggghts_$runs.out" 2>&1
     if kill -0 "$SEG" 2> /dev/null; then  # ended while segcal still ran: a side-by-side figure
         grep "^Loop time" "liggghts_$runs.log" | awk '{print $4}' >> liggghts_loops.txt
@@ -63,4 +68,5 @@ med = statistics.median(lig)
 print(f"LIGGGHTS psps={med:.3g} (median of {len(lig)} side-by-side runs: {', '.join(f'{p:.3g}' for p in lig)})")
 print(f"RATIO segcal/LIGGGHTS = {seg / med:.3f}  (segcal psps={seg:.3g}, N={n}, steps={steps})")
 EOF
+echo "load average after the runs: $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "work files: $WORK"

@@ -3,6 +3,12 @@
 Kernels gather the data of each contact and call the force law of
 :mod:`dem.contact_laws`; forces and torques are accumulated on bodies (torque
 about the body's centre of mass), so that clump members act on their clump.
+
+The wall helpers that take the engine's structs (``_contacts_with_wall``, ``_contact_at``,
+``_wall_contact``) are forced inline: Warp passes struct arguments by value, and on the CPU
+a call that is not inlined copies the Walls, Kinematics, history and other structs (a few
+kB) every time, which made the wall-force kernel 4-5 times slower. Inlining changes no
+result (bitwise equal trajectories on the CPU).
 """
 
 import warp as wp
@@ -176,7 +182,7 @@ def wall_drift_flag(wa: Walls, t: real, half_skin: real, flags: wp.array(dtype=w
             flags[0] = 1
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _wall_contact(
     s: int, k: int, sub: int, n_l: vec3, delta: real, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
@@ -224,7 +230,7 @@ def _wall_contact(
         hist_out.mr[base + nslot] = mr_new
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contact_at(
     s: int, k: int, sub: int, xl: vec3, cp: vec3, fallback: vec3, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
@@ -253,7 +259,7 @@ def _mesh_triangle(wa: Walls, k: int, f: int):
     return wa.vertices[v0 + wa.triangles[t0]], wa.vertices[v0 + wa.triangles[t0 + 1]], wa.vertices[v0 + wa.triangles[t0 + 2]]
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contacts_with_wall(
     s: int, k: int, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,

@@ -18,7 +18,11 @@ in a CUDA graph. A graph policy (capture k steps, replay) belongs here as well.
 
 import warp as wp
 
-CPU_CHUNK = 64  # elements per CPU thread
+# Elements per CPU thread. Warp runs a CPU launch's threads one after the other, each first
+# copying the kernel's arguments (some kB for the engine's structs): a few long threads cost
+# less than many short ones, and the elements are visited in the same order whatever the
+# chunk, so results do not depend on it.
+CPU_CHUNK = 4096
 
 
 def chunk_size(device) -> int:
