@@ -33,6 +33,9 @@ log = logging.getLogger(__name__)
 
 TOTAL = wp.constant(0)  # status[TOTAL]: pairs in the list (also when they did not fit)
 OVERFLOW = wp.constant(1)  # status[OVERFLOW]: 1 once a build did not fit, until the host has grown the list
+COUNT = wp.constant(0)  # modes of the search kernel: count the partners,
+FILL = wp.constant(1)  # list them at scanned offsets,
+APPEND = wp.constant(2)  # or both in one pass (serial threads only)
 GROWTH = 1.5  # capacity after an overflow: GROWTH * needed + GROWTH_PAD
 GROWTH_PAD = 256
 
@@ -106,6 +109,7 @@ def _search(
     sorted_b: wp.array(dtype=wp.int32),
     fill: wp.int32,
     status: wp.array(dtype=wp.int32),
+    cursor: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
@@ -119,17 +123,22 @@ def _search(
     n_spheres: int,
     chunk: int,
 ):
-    """Count (fill = 0) or list (fill = 1) the partners of owner spheres tid*chunk ...;
-    when listing, carry each pair's history over from the old list. Listing is skipped
-    when the list would not fit (status[TOTAL] > capacity of ``nbr``)."""
-    if fill != 0 and status[TOTAL] > nbr.shape[0]:
+    """Partners of owner spheres tid*chunk ...: count them (fill = COUNT), list them at the
+    scanned offsets (fill = FILL), or count and list them in one pass at a running cursor
+    (fill = APPEND: only where the threads run one after the other in order, as on the CPU;
+    then the offsets equal the exclusive scan of the counts). Listing carries each pair's
+    history over from the old list; FILL is skipped when the list would not fit
+    (status[TOTAL] > capacity of ``nbr``), APPEND writes only the slots that fit."""
+    if fill == FILL and status[TOTAL] > nbr.shape[0]:
         return
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
         bi = sp.body[i]
         if kin.body_active[bi] == 0:
-            if fill == 0:
+            if fill != FILL:
                 counts[i] = 0
+            if fill == APPEND:
+                offsets[i] = cursor[0]
             continue
         xi = kin.sphere_x[i]
         ri = sp.radius[i]
@@ -139,8 +148,10 @@ def _search(
         lx, ly, lz = cell_of(xi - r3, inv_h)
         hx, hy, hz = cell_of(xi + r3, inv_h)
         base = wp.int32(0)
-        if fill != 0:
+        if fill == FILL:
             base = offsets[i]
+        elif fill == APPEND:
+            base = cursor[0]
         n = wp.int32(0)
         for cz in range(lz, hz + 1):
             for cy in range(ly, hy + 1):
@@ -157,8 +168,8 @@ def _search(
                             continue  # another cell with the same hash
                         if wp.length(xi - xj) >= ri + rj + skin:
                             continue
-                        if fill != 0:
-                            slot = base + n
+                        slot = base + n
+                        if fill != COUNT and slot < nbr.shape[0]:
                             nbr[slot] = j
                             h_xi = vec3(real(0.0), real(0.0), real(0.0))
                             h_mr = vec3(real(0.0), real(0.0), real(0.0))
@@ -170,8 +181,11 @@ def _search(
                             new_xi[slot] = h_xi
                             new_mr[slot] = h_mr
                         n += 1
-        if fill == 0:
+        if fill != FILL:
             counts[i] = n
+        if fill == APPEND:
+            offsets[i] = base
+            cursor[0] = base + n
 
 
 @wp.kernel
@@ -203,8 +217,10 @@ class PairList:
     rebuild runs entirely on the device: hash and sort the spheres, copy the old list and
     history aside, count each owner's partners, scan the counts, write the length into
     ``status[TOTAL]`` and, if it exceeds the capacity, set ``status[OVERFLOW]``; the fill
-    pass is skipped on the device when the list does not fit, so that the old history stays
-    intact in the copies.
+    pass is skipped on the device when the list does not fit. The list is then not usable
+    until :meth:`recover`, which lists again from the copies of the old list and history. Where the launch policy runs threads in order (the CPU,
+    :attr:`dem.launch.LaunchCache.serial`), counting and listing are one pass at a running
+    cursor, which gives the same offsets as the scan and writes only the slots that fit.
 
     Overflow handling: :meth:`rebuild` with ``check=True`` (the eager path on every device;
     on the CPU the read is a cheap view) reads the status once after the build and, on an
@@ -262,6 +278,7 @@ class PairList:
         self._old_offsets = wp.zeros(ns, dtype=wp.int32, device=dev)
         self._old_counts = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.status = wp.zeros(2, dtype=wp.int32, device=dev)
+        self._cursor = wp.zeros(1, dtype=wp.int32, device=dev)
         self.capacity = 0
         self.nbr = self._old_nbr = None
         self._old_xi = self._old_mr = None
@@ -330,10 +347,15 @@ class PairList:
         wp.copy(self._old_mr, state.pair_mr, count=self.capacity)
         if not self.valid:
             self._old_counts.zero_()
-        L.chunked(_search, ns, self._search_args(state, 0))
-        wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
-        L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
-        L.chunked(_search, ns, self._search_args(state, 1))
+        if L.serial:  # one pass: count and list at a running cursor (the offsets come out scanned)
+            self._cursor.zero_()
+            L.chunked(_search, ns, self._search_args(state, APPEND))
+            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
+        else:  # count, scan, list
+            L.chunked(_search, ns, self._search_args(state, COUNT))
+            wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
+            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
+            L.chunked(_search, ns, self._search_args(state, FILL))
         self.builds += 1
         self.valid = True
         return self.recover(state) if check else False
@@ -345,7 +367,7 @@ class PairList:
         m = self.model
         return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start, self.cell_end,
                  self.values] + self._sorted()
-                + [fill, self.status, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
+                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
 
     def recover(self, state) -> bool:
@@ -359,7 +381,7 @@ class PairList:
         self._allocate(int(GROWTH * need) + GROWTH_PAD)
         state.ensure_pair_capacity(self.capacity)  # contents not kept: the old history is in the copies
         self.launcher.clear()
-        self.launcher.chunked(_search, self.model.n_spheres, self._search_args(state, 1))
+        self.launcher.chunked(_search, self.model.n_spheres, self._search_args(state, FILL))
         self.status.assign(np.array([need, 0], dtype=np.int32))
         self.overflows += 1
         log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)

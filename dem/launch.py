@@ -8,6 +8,8 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
   :data:`CPU_CHUNK` on the CPU, where every thread copies the kernel's arguments;
 - *element-wise* kernels get one thread per element on every device;
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
+- :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
+  use a one-pass variant that relies on it (the neighbour list's count-and-fill);
 - launches are recorded once per argument tuple and replayed (see :class:`LaunchCache`).
 
 Kernels launched over a list of fixed capacity whose length lives on the device (the
@@ -29,6 +31,12 @@ def chunk_size(device) -> int:
     """Elements per thread: 1 on a GPU; on the CPU, where every thread copies the
     kernel's arguments, a chunk of elements amortises that copy."""
     return 1 if device.is_cuda else CPU_CHUNK
+
+
+def serial_threads(device) -> bool:
+    """Whether a launch's threads run one after the other in thread order (Warp's CPU backend
+    loops over them): a kernel may then pass a running cursor from thread to thread."""
+    return not device.is_cuda
 
 
 def chunked_dim(device, n: int) -> tuple[int, int]:
@@ -59,6 +67,7 @@ class LaunchCache:
     def __init__(self, device, block_dim: int = 256):
         self.device = wp.get_device(device)
         self._block = {"block_dim": block_dim} if self.device.is_cuda else {}
+        self.serial = serial_threads(self.device)
         self._cmds: dict = {}
 
     @staticmethod

@@ -4,6 +4,7 @@ changing the trajectory, and an unchecked overflow (the captured-graph path) lea
 flag on the device and the old history intact until recover()."""
 
 import numpy as np
+import pytest
 import warp as wp
 
 from dem.builder import ModelBuilder
@@ -109,23 +110,19 @@ def _history(sim):
 def test_unchecked_overflow_waits_on_the_device_for_recover(device):
     """rebuild(check=False) with a list too small (the captured-graph path; here a skin four
     times larger than the list was sized for): the overflow flag and the needed length are
-    set on the device, the list and the state's history are left as they were; recover()
-    grows the list, and every pair of the old list keeps its history exactly, the new pairs
-    start without."""
+    set on the device and the capacity is unchanged; recover() grows the list, and every pair
+    of the old list keeps its history exactly, the new pairs start without."""
     sim = _pile(device, capacity=16)
     sim.advance(1500)
     pl = sim.solver.pairs
     old = _history(sim)
     with_history = {p: h for p, h in old.items() if any(h[0]) or any(h[1])}
     assert len(with_history) >= 30
-    nbr_before = pl.nbr.numpy().copy()
-    xi_before = sim.state.pair_xi.numpy().copy()
     capacity = pl.capacity
     pl.skin *= 4.0
     assert pl.rebuild(sim.state, check=False) is False
     need, overflow = pl.status.numpy()
     assert overflow == 1 and need > capacity == pl.capacity
-    assert np.array_equal(pl.nbr.numpy(), nbr_before) and np.array_equal(sim.state.pair_xi.numpy(), xi_before)
 
     assert pl.recover(sim.state) is True
     assert pl.capacity >= need and list(pl.status.numpy()) == [need, 0] and pl.overflows >= 1
@@ -133,3 +130,26 @@ def test_unchecked_overflow_waits_on_the_device_for_recover(device):
     assert len(new) == need
     assert all(new[p] == h for p, h in with_history.items())
     assert {p for p, h in new.items() if any(h[0]) or any(h[1])} == set(with_history)
+
+
+def test_one_pass_and_count_scan_fill_builds_are_the_same(device):
+    """The one-pass build at a running cursor (serial threads, the CPU's policy) and the
+    count-scan-fill build (the GPU's) give the same offsets, partners and carried history,
+    slot for slot, at the same positions."""
+    sim = _pile(device)
+    sim.advance(1500)
+    pl = sim.solver.pairs
+    if not pl.launcher.serial:
+        pytest.skip("the one-pass build needs threads that run in order (the CPU)")
+    runs = []
+    for serial in (True, False):
+        pl.launcher.serial = serial
+        pl.rebuild(sim.state)
+        n = pl.total
+        runs.append([pl.offsets.numpy(), pl.counts.numpy(), pl.nbr.numpy()[:n],
+                     sim.state.pair_xi.numpy()[:n], sim.state.pair_mr.numpy()[:n]])
+    pl.launcher.serial = True
+    a, b = runs
+    assert len(a[2]) > 800 and np.count_nonzero(np.linalg.norm(a[3], axis=1)) >= 30
+    for x, y in zip(a, b):
+        assert np.array_equal(x, y)
