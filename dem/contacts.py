@@ -3,6 +3,12 @@
 Kernels gather the data of each contact and call the force law of
 :mod:`dem.contact_laws`; forces and torques are accumulated on bodies (torque
 about the body's centre of mass), so that clump members act on their clump.
+
+The wall helpers that take the engine's structs (``_contacts_with_wall``, ``_contact_at``,
+``_wall_contact``) are forced inline: Warp passes struct arguments by value, and on the CPU
+a call that is not inlined copies the Walls, Kinematics, history and other structs (a few
+kB) every time, which made the wall-force kernel 4-5 times slower. Inlining changes no
+result (bitwise equal trajectories on the CPU).
 """
 
 import warp as wp
@@ -192,7 +198,7 @@ def wall_drift_flag(wa: Walls, ctl: Prescribed, step: int, dt: real, half_skin: 
             flags[0] = 1
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _wall_contact(
     s: int, k: int, sub: int, n_l: vec3, delta: real, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
@@ -240,7 +246,7 @@ def _wall_contact(
         hist_out.mr[base + nslot] = mr_new
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contact_at(
     s: int, k: int, sub: int, xl: vec3, cp: vec3, fallback: vec3, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
@@ -269,7 +275,7 @@ def _mesh_triangle(wa: Walls, k: int, f: int):
     return wa.vertices[v0 + wa.triangles[t0]], wa.vertices[v0 + wa.triangles[t0 + 1]], wa.vertices[v0 + wa.triangles[t0 + 2]]
 
 
-@wp.func
+@wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contacts_with_wall(
     s: int, k: int, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
@@ -411,13 +417,14 @@ def wall_candidates(
 def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
-    near: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
-    frozen: wp.array(dtype=wp.int32), n_near: int, chunk: int,
+    near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32),
+    ncand: wp.array(dtype=wp.int32), frozen: wp.array(dtype=wp.int32), capacity: int, chunk: int,
 ):
-    """Wall contacts of the spheres listed in ``near`` (those with nearby walls); spheres
-    of frozen worlds keep their wall history and exert nothing."""
+    """Wall contacts of the spheres listed in ``near`` (those with nearby walls); launched
+    over the list's ``capacity``, the threads past ``near_count[0]`` do nothing. Spheres of
+    frozen worlds keep their wall history and exert nothing."""
     first = wp.tid() * chunk
-    for m in range(first, wp.min(first + chunk, n_near)):
+    for m in range(first, wp.min(first + chunk, wp.min(near_count[0], capacity))):
         s = near[m]
         nc = ncand[s]
         nslot = int(0)
@@ -457,7 +464,12 @@ def near_wall_flags(ncand: wp.array(dtype=wp.int32), flag: wp.array(dtype=wp.int
 
 
 @wp.kernel
-def near_wall_scatter(flag: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.int32)):
+def near_wall_scatter(flag: wp.array(dtype=wp.int32), pos: wp.array(dtype=wp.int32), near: wp.array(dtype=wp.int32),
+                      near_count: wp.array(dtype=wp.int32)):
+    """List the flagged spheres at their scanned positions; the last thread writes the
+    list's length (on the device: no read-back)."""
     s = wp.tid()
     if flag[s] != 0:
         near[pos[s]] = s
+    if s == flag.shape[0] - 1:
+        near_count[0] = pos[s] + flag[s]
