@@ -5,25 +5,42 @@
 which runs the paper's test through its stages and prints its KPIs.
 ``dem render OUT [--step N] [--out PNG]`` draws a screenshot of saved output and
 ``dem measure OUT [--step N]`` measures it again (AoR by image and positions, bulk
-density, RSD), without re-simulating.
+density, RSD), without re-simulating. ``dem info OUT`` lists what a run folder holds.
+
+A generic run (:mod:`dem.scenerun`) refuses a folder that holds a previous run unless
+``--overwrite`` (start clean) or ``--resume`` (continue from the last snapshot); it
+writes ``run.log``, ``provenance/`` and ``result.json``, and stops cleanly on SIGINT,
+SIGTERM or ``--time-limit`` with a partial result.
 """
 
 import json
 import logging
 import math
 import sys
-import time
 import tomllib
 from pathlib import Path
 
 import click
 
 
+def _version() -> str:
+    from .runfolder import git_revision, package_version
+
+    rev = git_revision()
+    return package_version() + (f" (git {rev})" if rev else "")
+
+
 @click.group()
+@click.version_option(message="segcal dem %(version)s", version=None, package_name="segcal",
+                      prog_name="dem")
 @click.option("-v", "--verbose", is_flag=True, help="Log progress details.")
 def main(verbose):
     """segcal DEM engine."""
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    level = logging.INFO if verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:  # a run sets the dem logger to INFO for run.log: keep stderr at `level`
+        if isinstance(h, logging.StreamHandler) and not isinstance(h, logging.FileHandler):
+            h.setLevel(level)
 
 
 def _device(value: str) -> str:
@@ -31,11 +48,29 @@ def _device(value: str) -> str:
 
     from . import precision  # noqa: F401  (quiets Warp's banner before it initialises)
 
+    if value == "cpu":
+        _init_without_cuda_warning(wp)
     wp.init()
     allowed = ["cpu"] + [d.alias for d in wp.get_cuda_devices()]
     if value not in allowed:
         raise click.BadParameter(f"{value!r} is not available here; choose one of {allowed}", param_hint="--device")
     return value
+
+
+def _init_without_cuda_warning(wp):
+    """Initialise Warp with its native stderr silenced: a CPU run needs no CUDA driver, so
+    Warp's "could not find or load the NVIDIA CUDA driver" is noise there."""
+    import os
+
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            wp.init()
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
 
 
 def _is_rig_scene(path: Path) -> bool:
@@ -54,7 +89,21 @@ def _is_rig_scene(path: Path) -> bool:
 @click.option("--vtk/--no-vtk", default=True, show_default=True, help="Also export VTK files for ParaView")
 @click.option("--coarse", type=float, default=None, help="Rig scenes: particle size factor (overrides [rig] coarse)")
 @click.option("--seed", type=int, default=None, help="Rig scenes: random seed (overrides [rig] seed)")
-def run(scene, device, out_dir, vtk, coarse, seed):
+@click.option("--overwrite", is_flag=True, help="Start clean in an output folder that holds a previous run (its files "
+              "are removed)")
+@click.option("--resume", is_flag=True, help="Continue the run in the output folder from its last snapshot")
+@click.option("--time-limit", type=click.FloatRange(min=0), default=None,
+              help="Wall seconds after which the run stops cleanly (snapshot, partial result; continue with --resume)")
+@click.option("--strict", is_flag=True, help="Bodies lost from the domain beyond the allowed share are an error")
+@click.option("--max-removed", type=click.FloatRange(0, 1), default=None,
+              help="Share of a world's bodies that may leave the domain (default: simulation.max_removed_fraction, "
+                   "else 0.01)")
+@click.option("--separate-overlaps", is_flag=True, help="Move bodies inserted deep into each other apart before the run")
+@click.option("--contacts", is_flag=True, help="Also write the contact network (normal force, overlap) as VTK lines")
+@click.option("--progress-interval", type=click.FloatRange(min=0), default=5.0, show_default=True,
+              help="Wall seconds between progress lines when stdout is not a terminal")
+def run(scene, device, out_dir, vtk, coarse, seed, overwrite, resume, time_limit, strict, max_removed,
+        separate_overlaps, contacts, progress_interval):
     """Run SCENE (a TOML scene file) and write HDF5 snapshots and VTK files."""
     device = _device(device)
     if _is_rig_scene(scene):
@@ -62,7 +111,11 @@ def run(scene, device, out_dir, vtk, coarse, seed):
         return
     if coarse is not None or seed is not None:
         raise click.UsageError("--coarse and --seed apply to rig scenes (files with a [rig] table) only")
-    _run_generic(scene, device, out_dir, vtk)
+    if overwrite and resume:
+        raise click.UsageError("--overwrite and --resume exclude each other: start clean or continue, not both")
+    _run_generic(scene, device, out_dir, vtk, mode="overwrite" if overwrite else "resume" if resume else "new",
+                 time_limit=time_limit, strict=strict, max_removed=max_removed, separate=separate_overlaps,
+                 contacts=contacts, progress_interval=progress_interval)
 
 
 def _progress_bar():
@@ -153,60 +206,107 @@ def _echo_kpis(k):
                    + (f" ({r['error']})" if "error" in r else f", {r.get('tiles_kept')} tiles"))
 
 
-def _run_generic(scene, device, out_dir, vtk):
-    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+def _scene_message(scene: Path, e: Exception) -> str:
+    """The error's message with the scene file named once."""
+    msg = str(e)
+    return msg if str(scene) in msg else f"{scene}: {msg}"
 
-    from .scene import SceneError, load_scene
-    from .simulation import Simulation
-    from .snapshots import SnapshotWriter
+
+def _run_generic(scene, device, out_dir, vtk, *, mode, time_limit, strict, max_removed, separate, contacts,
+                 progress_interval):
+    from .overlaps import DeepOverlapError
+    from .runfolder import RunFolderError
+    from .scene import SceneError
+    from .scenerun import run_scene
     from .solver import NonFiniteStateError
+    from .stability import LostParticlesError, UnstableRunError
 
     try:
-        sc = load_scene(scene)
-        model, state = sc.build(device)
-        sim = Simulation(model, state, sc.options)
-    except (SceneError, ValueError) as e:
-        raise click.ClickException(f"{scene}: {e}") from None
-    out_dir.mkdir(parents=True, exist_ok=True)
-    h5 = out_dir / "snapshots.h5"
-    steps_total = max(1, round(sc.duration / sim.dt))
-    # snapshot k at the step nearest k * output_interval, and one at the end
-    n_out = int(sc.duration / sc.output_interval + 1e-9)
-    out_steps = sorted({min(steps_total, round(k * sc.output_interval / sim.dt)) for k in range(1, n_out + 1)}
-                       | {steps_total})
-    t0 = time.perf_counter()
-    failed = None
-    with SnapshotWriter(h5, sim) as writer, Progress(
-        TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total} steps"),
-        TimeRemainingColumn(), transient=not sys.stderr.isatty(),
-    ) as bar:
-        task = bar.add_task(scene.name, total=steps_total)
-        writer.write()
-        done = 0
-        try:
-            for target in out_steps:
-                sim.advance(target - done)
-                done = target
-                bar.update(task, completed=done)
-                writer.write()
-        except NonFiniteStateError as e:
-            failed = str(e)
-    wall = time.perf_counter() - t0
-    removed = sim.state.removed_counts()
-    click.echo(f"{scene.name}: {done} steps of {sim.dt:.3g} s ({done * sim.dt:.4g} s simulated) in {wall:.1f} s; "
-               f"{model.n_bodies} bodies in {model.n_worlds} world(s); removed (left the domain): {int(removed.sum())}"
-               f" {removed.tolist() if model.n_worlds > 1 else ''}".rstrip())
-    click.echo(f"snapshots: {h5}")
-    if vtk:
-        try:
-            from .vtk_export import export_file
+        res = run_scene(scene, device, out_dir, mode=mode, vtk=vtk, contacts=contacts, time_limit_s=time_limit,
+                        strict=strict, separate=separate, max_removed_fraction=max_removed,
+                        progress_interval_s=progress_interval)
+    except RunFolderError as e:
+        raise click.ClickException(str(e)) from None
+    except (SceneError, DeepOverlapError, ValueError) as e:
+        raise click.ClickException(_scene_message(scene, e)) from None
+    except (UnstableRunError, LostParticlesError, NonFiniteStateError) as e:
+        raise click.ClickException(f"run stopped: {e}; snapshots up to the last output are in "
+                                   f"{out_dir / 'snapshots.h5'}, the log in {out_dir / 'run.log'}") from None
+    if res.get("already_complete"):
+        click.echo(f"{out_dir}: the run is complete (step {res['steps']}, t = {res['time']:.6g} s); nothing to resume")
+        return
+    removed = res["removed"]
+    click.echo(f"{scene.name}: {res['steps']} steps of {res['dt']:.3g} s ({res['time']:.4g} s simulated) in "
+               f"{res['wall_s']:.1f} s; {res['n_bodies']} bodies in {res['n_worlds']} world(s); removed (left the "
+               f"domain): {sum(removed)} {removed if res['n_worlds'] > 1 else ''}".rstrip())
+    for w in res["warnings"]:
+        click.echo(f"warning: {w}", err=True)
+    click.echo(f"snapshots: {res['files']['snapshots']}")
+    if res["files"].get("vtk"):
+        click.echo(f"vtk: {res['files']['vtk']['folder']} ({res['files']['vtk']['count']} files)")
+    if res["status"] == "partial":
+        click.echo(f"stopped ({res['stopped_by']}) at step {res['steps']} of {res['total_steps']}; the last snapshot "
+                   f"holds the restart data. Continue with: {res['continue_with']}")
+        sys.exit(3)
 
-            paths = export_file(h5, out_dir / "vtk", model.wall_specs)
-            click.echo(f"vtk: {out_dir / 'vtk'} ({len(paths)} files)")
-        except RuntimeError as e:
-            click.echo(f"vtk export skipped: {e}", err=True)
-    if failed:
-        raise click.ClickException(f"run stopped: {failed}; snapshots up to the last output are in {h5}")
+
+@main.command()
+@click.argument("output", type=click.Path(exists=True, file_okay=False, path_type=Path))
+def info(output):
+    """List what a run folder holds: snapshots (steps, times), result, provenance, files."""
+    from .runfolder import PROVENANCE_DIR, RESULT_NAME
+    from .snapshots import snapshot_times
+
+    entries = sorted(output.iterdir())
+    if not entries:
+        raise click.ClickException(f"{output} is empty: it holds no run")
+    h5 = output / "snapshots.h5"
+    click.echo(f"{output}:")
+    res_path = output / RESULT_NAME
+    if res_path.exists():
+        res = json.loads(res_path.read_text())
+        line = f"result: {res.get('status', 'unknown')}"
+        if "steps" in res:
+            line += f", step {res['steps']} of {res.get('total_steps', '?')}, t = {res.get('time', float('nan')):.6g} s"
+        if res.get("stopped_by"):
+            line += f", stopped by {res['stopped_by']}"
+        if res.get("error"):
+            line += f"; error: {res['error']}"
+        click.echo(line)
+        if res.get("continue_with"):
+            click.echo(f"continue with: {res['continue_with']}")
+        for w in res.get("warnings", []):
+            click.echo(f"warning: {w}")
+    prov = output / PROVENANCE_DIR / "provenance.json"
+    if prov.exists():
+        p = json.loads(prov.read_text())
+        click.echo(f"provenance: segcal {p.get('version')}, git {p.get('git_revision') or 'n/a'}, started "
+                   f"{p.get('started')}; command: {p.get('command')}")
+        for k in p.get("resumes", []):
+            click.echo(f"  resumed {k['time']}: {k['command']}")
+    if h5.exists():
+        try:
+            times = snapshot_times(h5)
+        except ValueError as e:
+            raise click.ClickException(str(e)) from None
+        click.echo(f"snapshots: {len(times)} in {h5.name}" + (":" if times else ""))
+        for step, t, restart in times:
+            click.echo(f"  step {step:>10d}  t = {t:.6g} s{'  (restart data)' if restart else ''}")
+    click.echo("files:")
+    for e in entries:
+        if e.is_dir():
+            files = [f for f in e.rglob("*") if f.is_file()]
+            click.echo(f"  {e.name}/  {len(files)} files, {_size(sum(f.stat().st_size for f in files))}")
+        else:
+            click.echo(f"  {e.name}  {_size(e.stat().st_size)}")
+
+
+def _size(n: int) -> str:
+    for unit in ("B", "kB", "MB", "GB"):
+        if n < 1000 or unit == "GB":
+            return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
+        n /= 1000.0
+    return f"{n} B"
 
 
 # ---------------------------------------------------------------------- saved output

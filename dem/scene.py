@@ -57,7 +57,8 @@ class SceneError(ValueError):
 
 
 _TOP = {"simulation", "options", "materials", "interactions", "templates", "domain", "walls", "particles"}
-_SIM = {"duration": True, "output_interval": False, "dt": False, "gravity": False, "seed": False, "worlds": False}
+_SIM = {"duration": True, "output_interval": False, "dt": False, "gravity": False, "seed": False, "worlds": False,
+        "max_removed_fraction": False}
 _OPTIONS = {"force_dt", "integrator", "clip_attractive", "coulomb_spring_only", "rolling_cap_total", "eta_r", "f_r",
             "kr_factor", "skin", "cell_size"}
 _MATERIAL = {"name": True, "density": True, "shear_modulus": True, "poisson": True, "rigid": False}
@@ -129,17 +130,46 @@ class Scene:
         _check_keys("simulation", sim, _SIM)
         self.duration = _wrap("simulation.duration", _positive, sim["duration"])
         self.output_interval = _wrap("simulation.output_interval", _positive, sim.get("output_interval", self.duration))
-        self.seed = int(sim.get("seed", 0))
-        self.worlds = int(sim.get("worlds", 1))
+        self.seed = _integer("simulation.seed", sim.get("seed", 0))
+        self.worlds = _integer("simulation.worlds", sim.get("worlds", 1))
         if self.worlds < 1:
             raise SceneError(f"simulation.worlds = {self.worlds} is not allowed; it must be >= 1")
-        self.gravity = tuple(sim.get("gravity", (0.0, 0.0, -9.81)))
+        self.gravity = tuple(_wrap("simulation.gravity", _vec3, sim.get("gravity", [0.0, 0.0, -9.81])))
+        self.max_removed_fraction = None
+        if "max_removed_fraction" in sim:
+            v = _number("simulation.max_removed_fraction", sim["max_removed_fraction"])
+            if not 0.0 <= v <= 1.0:
+                raise SceneError(f"simulation.max_removed_fraction = {v:g} is not allowed; it must lie in [0, 1]")
+            self.max_removed_fraction = v
+        if not isinstance(data["particles"], list) or not data["particles"]:
+            raise SceneError(f"scene: particles = {data['particles']!r} holds no particle group, so there are no "
+                             "particles; add at least one [[particles]] table")
+        if not isinstance(data["materials"], list) or not data["materials"]:
+            raise SceneError(f"scene: materials = {data['materials']!r} holds no material; add at least one "
+                             "[[materials]] table")
         opts = dict(data.get("options", {}))
         _check_keys("options", opts, _OPTIONS)
+        for key in ("eta_r", "f_r", "kr_factor", "skin", "cell_size"):
+            if key in opts:
+                _number(f"options.{key}", opts[key])
+        for key in ("force_dt", "clip_attractive", "coulomb_spring_only", "rolling_cap_total"):
+            if key in opts and not isinstance(opts[key], bool):
+                raise SceneError(f"options.{key} must be true or false, got {_shown(opts[key])}")
+        if "dt" in sim:
+            _number("simulation.dt", sim["dt"])
         if "dt" in sim:
             opts["dt"] = sim["dt"]
         self.options = _wrap("options", SolverOptions, **opts)
         self.data = data
+
+    def included_files(self) -> list[Path]:
+        """Files the scene refers to (mesh files of its walls), as the loader resolves them."""
+        out = []
+        for w in self.data.get("walls", []):
+            if isinstance(w, dict) and w.get("type") == "mesh" and isinstance(w.get("file"), str):
+                path = Path(w["file"])
+                out.append(path if path.is_absolute() else self.base_dir / path)
+        return out
 
     def build(self, device="cpu"):
         """Fill a :class:`ModelBuilder` and finalize it on ``device``; returns (model, state)."""
@@ -152,11 +182,15 @@ class Scene:
         for k, m in enumerate(d["materials"]):
             where = f"materials[{k}]"
             _check_keys(where, m, _MATERIAL)
+            for key in ("density", "shear_modulus", "poisson"):
+                _number(f"{where}.{key}", m[key])
             _wrap(where, lambda: b.add_material(Material(m["name"], m["density"], m["shear_modulus"], m["poisson"],
                                                          bool(m.get("rigid", False)))))
         for k, it in enumerate(d.get("interactions", [])):
             where = f"interactions[{k}]"
             _check_keys(where, it, _INTERACTION)
+            for key in ("sliding", "rolling", "restitution"):
+                _number(f"{where}.{key}", it[key])
             pair = it["pair"]
             if not isinstance(pair, list) or len(pair) != 2:
                 raise SceneError(f"{where}.pair = {pair!r} must list two material names")
@@ -280,6 +314,24 @@ class Scene:
             _wrap(where, b.add_clumps, world, templates[shape], pos, scales, mat, orientations=q, velocities=vels)
 
 
+def _shown(v) -> str:
+    """A TOML value as the user wrote it: strings in double quotes."""
+    return '"' + v + '"' if isinstance(v, str) else repr(v)
+
+
+def _number(where: str, v) -> float:
+    """``v`` as a float, or a SceneError naming ``where`` when it is not a number."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise SceneError(f"{where} must be a number, got {_shown(v)}")
+    return float(v)
+
+
+def _integer(where: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise SceneError(f"{where} must be an integer, got {_shown(v)}")
+    return v
+
+
 def _positive(v):
     if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
         raise ValueError(f"{v!r} is not allowed; a positive number is required")
@@ -287,7 +339,8 @@ def _positive(v):
 
 
 def _vec3(v):
-    if not isinstance(v, list) or len(v) != 3 or not all(isinstance(c, (int, float)) for c in v):
+    if not isinstance(v, list) or len(v) != 3 or not all(isinstance(c, (int, float)) and not isinstance(c, bool)
+                                                         for c in v):
         raise ValueError(f"{v!r} is not a vector of 3 numbers")
     return v
 

@@ -148,6 +148,11 @@ def _open(path):
     if f.attrs.get("format") != FORMAT:
         f.close()
         raise ValueError(f"{path} is not a segcal DEM snapshot file (attribute format != '{FORMAT}')")
+    for group in ("model", "snapshots"):
+        if group not in f:
+            f.close()
+            raise ValueError(f"{path} has no /{group} group: it is not a complete segcal DEM snapshot file (written by "
+                             f"another program, or cut short before its first write)")
     return f
 
 
@@ -155,6 +160,13 @@ def list_snapshots(path) -> list[int]:
     """Steps of the snapshots stored in ``path``, ascending."""
     with _open(path) as f:
         return sorted(int(k) for k in f["snapshots"].keys())
+
+
+def snapshot_times(path) -> list[tuple[int, float, bool]]:
+    """(step, time, has restart data) of every snapshot in ``path``, by step."""
+    with _open(path) as f:
+        g = f["snapshots"]
+        return sorted((int(g[k].attrs["step"]), float(g[k].attrs["time"]), "restart" in g[k]) for k in g)
 
 
 def _pick(f, path, step):

@@ -14,7 +14,10 @@ def _fmt(value) -> str:
 
 
 def check_finite(name: str, value) -> float:
-    """Return ``value`` as a float, or raise if it is not a finite number."""
+    """Return ``value`` as a float, or raise if it is not a finite number (a string that
+    spells a number is not one: a scene file must not hide a typo)."""
+    if isinstance(value, (str, bytes, bool)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
     try:
         v = float(value)
     except (TypeError, ValueError):

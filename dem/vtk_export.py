@@ -109,3 +109,40 @@ def export_file(h5_path, out_dir, walls=None) -> list[Path]:
         _write_pvd(out / "walls.pvd", wall_entries)
         written.append(out / "walls.pvd")
     return written
+
+
+def contact_lines(network: dict):
+    """pyvista.PolyData of a contact network (:func:`dem.contact_network.contact_network`):
+    one line per contact from centre to centre, with cell data normal_force (N), overlap
+    (m), sphere ids i, j and world. In ParaView colour or tube the lines by normal_force
+    to see the force chains."""
+    pv = _pyvista()
+    n = len(network["i"])
+    if n == 0:
+        return pv.PolyData()
+    pts = np.concatenate([network["x_i"], network["x_j"]]).astype(float)
+    lines = np.column_stack([np.full(n, 2), np.arange(n), np.arange(n, 2 * n)]).reshape(-1)
+    poly = pv.PolyData(pts, lines=lines)
+    poly.cell_data["normal_force"] = np.asarray(network["normal_force"], float)
+    poly.cell_data["overlap"] = np.asarray(network["overlap"], float)
+    poly.cell_data["i"] = np.asarray(network["i"])
+    poly.cell_data["j"] = np.asarray(network["j"])
+    poly.cell_data["world"] = np.asarray(network["world"])
+    return poly
+
+
+def export_contacts(network: dict, out_dir, step: int) -> Path:
+    """Write ``contacts_NNNNNNNN.vtp`` (lines, see :func:`contact_lines`) into ``out_dir``."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / f"contacts_{step:08d}.vtp"
+    contact_lines(network).save(str(path))
+    return path
+
+
+def write_contacts_series(out_dir, dt: float) -> Path:
+    """``contacts.pvd`` over the ``contacts_*.vtp`` files in ``out_dir`` (time = step * dt)."""
+    out = Path(out_dir)
+    files = sorted(out.glob("contacts_*.vtp"))
+    _write_pvd(out / "contacts.pvd", [(int(f.stem.split("_")[1]) * dt, f.name) for f in files])
+    return out / "contacts.pvd"
