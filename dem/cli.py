@@ -206,6 +206,23 @@ def _echo_kpis(k):
                    + (f" ({r['error']})" if "error" in r else f", {r.get('tiles_kept')} tiles"))
 
 
+def _command_line() -> list[str]:
+    """The current command as ``dem <command> ARGS --option value ...`` (flags only where
+    set): what provenance records and what a resume repeats."""
+    ctx = click.get_current_context()
+    out = ["dem", ctx.info_name]
+    for p in ctx.command.params:
+        v = ctx.params.get(p.name)
+        if isinstance(p, click.Argument):
+            out.append(str(v))
+        elif p.is_flag:
+            if v != p.get_default(ctx):
+                out.append(max(p.opts, key=len) if v or not p.secondary_opts else p.secondary_opts[0])
+        elif v is not None:
+            out += [max(p.opts, key=len), str(v)]
+    return out
+
+
 def _scene_message(scene: Path, e: Exception) -> str:
     """The error's message with the scene file named once."""
     msg = str(e)
@@ -224,7 +241,7 @@ def _run_generic(scene, device, out_dir, vtk, *, mode, time_limit, strict, max_r
     try:
         res = run_scene(scene, device, out_dir, mode=mode, vtk=vtk, contacts=contacts, time_limit_s=time_limit,
                         strict=strict, separate=separate, max_removed_fraction=max_removed,
-                        progress_interval_s=progress_interval)
+                        progress_interval_s=progress_interval, argv=_command_line())
     except RunFolderError as e:
         raise click.ClickException(str(e)) from None
     except (SceneError, DeepOverlapError, ValueError) as e:

@@ -142,8 +142,8 @@ def separate_overlaps(sim, fraction: float = DEFAULT_FRACTION, max_rounds: int =
     """Move deeply overlapping bodies apart (pairs only) until no pair overlaps by more
     than ``fraction`` of the smaller radius; returns the number of bodies moved.
 
-    Each round pushes the two bodies of every deep pair apart along their centre line by
-    half the excess each (clumps move as a whole, orientations kept). Overlaps with walls
+    Each round pushes the two bodies of every overlapping sphere pair apart along their
+    centre line by half the overlap each (clumps move as a whole, orientations kept). Overlaps with walls
     are not moved: :func:`find_deep_overlaps` still reports them.
 
     Raises
@@ -180,7 +180,7 @@ def separate_overlaps(sim, fraction: float = DEFAULT_FRACTION, max_rounds: int =
             i, j = idx[cand[:, 0]], idx[cand[:, 1]]
             d = xs[i] - xs[j]
             dist = np.linalg.norm(d, axis=1)
-            excess = r[i] + r[j] - dist - target * np.minimum(r[i], r[j])
+            excess = r[i] + r[j] - dist  # apart to touching: the next round's test has room to pass
             keep = (excess > 0) & (sb[i] != sb[j])
             i, j, d, dist, excess = i[keep], j[keep], d[keep], dist[keep], excess[keep]
             n = np.where(dist[:, None] > 0, d / np.maximum(dist, 1e-300)[:, None], np.array([1.0, 0.0, 0.0]))

@@ -302,7 +302,8 @@ class RunFolder:
             warp_version = None
         meta = {
             "package": "segcal", "version": package_version(), "git_revision": git_revision(),
-            "command": shlex.join(argv), "argv": argv, "cwd": os.getcwd(), "started": _now(),
+            "command": shlex.join(argv), "argv": argv, "process_argv": list(sys.argv), "cwd": os.getcwd(),
+            "started": _now(),
             "python": platform.python_version(), "warp": warp_version, "host": platform.node(), "files": files,
         }
         write_json(meta_path, meta)
