@@ -255,3 +255,51 @@ def test_dem_run_snapshot_count_with_the_default_dt(device, tmp_path):
     times = [read_snapshot(out / "snapshots.h5", s)["time"] for s in steps]
     assert len(steps) == round(0.01 / 0.002) + 1, (steps, times)
     assert max(abs(t - 0.002 * k) for k, t in enumerate(times)) <= 13.3e-6  # within one step of k * interval
+
+
+# ---------------------------------------------------------------------------- messages (issue 14, item 6)
+def test_a_string_where_a_number_belongs_names_the_key(tmp_path):
+    d = base_scene()
+    d["materials"][0]["density"] = "3985"
+    assert scene_error(tmp_path, d) == 'materials[0].density must be a number, got "3985"'
+    d = base_scene()
+    d["interactions"][1]["sliding"] = "0.36"
+    assert scene_error(tmp_path, d) == 'interactions[1].sliding must be a number, got "0.36"'
+    d = base_scene()
+    d["walls"][0]["center"] = ["0", 0.0, 0.05]
+    assert scene_error(tmp_path, d) == "walls[0]: wall center[0] must be a number, got '0'"
+
+
+def test_empty_particles_says_there_are_no_particles(tmp_path):
+    d = base_scene()
+    del d["particles"]
+    path = tmp_path / "scene.toml"
+    path.write_text("particles = []\n" + to_toml(d))
+    with pytest.raises(SceneError) as exc:
+        load_scene(path)
+    msg = str(exc.value)
+    assert msg.startswith("scene: particles = [] holds no particle group, so there are no particles")
+
+
+def test_the_cli_names_the_scene_file_once(tmp_path):
+    missing = tmp_path / "missing.toml"
+    res = CliRunner().invoke(main, ["run", str(missing), "--device", "cpu", "--out", str(tmp_path / "out")])
+    assert res.exit_code == 1 and res.output.count(str(missing)) == 1, res.output
+    d = base_scene()
+    d["materials"][0]["density"] = "3985"
+    scene = write_scene(tmp_path, d)
+    res = CliRunner().invoke(main, ["run", str(scene), "--device", "cpu", "--out", str(tmp_path / "out")])
+    assert res.output == f'Error: {scene}: materials[0].density must be a number, got "3985"\n'
+
+
+def test_a_snapshot_file_without_model_gets_a_named_error(tmp_path):
+    import h5py
+
+    h5 = tmp_path / "snapshots.h5"
+    with h5py.File(h5, "w") as f:
+        f.attrs["format"] = "segcal-dem"
+        f.create_group("snapshots")
+    with pytest.raises(ValueError, match=r"has no /model group: it is not a complete segcal DEM snapshot file"):
+        read_snapshot(h5)
+    res = CliRunner().invoke(main, ["info", str(tmp_path)])
+    assert res.exit_code == 1 and "has no /model group" in res.output and "Traceback" not in res.output
