@@ -1,16 +1,20 @@
 """Contact force laws as Warp functions: Hertz-Mindlin (no slip) with tangential
-history and rolling friction type C, exactly as ``design/contact-model.md``.
+history and rolling friction type C, exactly as ``docs/contact-model.md``.
 
 Conventions: ``n`` is the unit normal pointing from the partner (j, or the wall)
 towards particle i; ``delta > 0`` is the overlap; ``v_rel`` is the velocity of i
 relative to j at the contact point; ``w_rel = omega_i - omega_j``. Every returned
 force and torque acts on i; j receives the opposite.
 
-Coulomb limit: by default the total tangential force (spring + damping) is tested
-against mu_s |F_n|, so that the friction force never exceeds Coulomb's bound
-(LIGGGHTS does the same); ``coulomb_spring_only`` tests the spring force alone, as
-the design document's literal wording. When the limit is reached the spring is
-rescaled to carry mu_s |F_n| along the tested force and no damping acts that step.
+Coulomb limit: by default (``coulomb_spring_only`` = 1) the tangential spring force
+alone is tested against mu_s |F_n|, as the contact model specifies and as LIGGGHTS'
+``tangential history`` model does (it compares the shear spring force with the
+Coulomb bound and adds the damping only while below it); the damping then acts in
+full while the spring is below the cap, so the total can briefly exceed mu_s |F_n|
+early in a sliding contact. ``coulomb_spring_only`` = 0 tests spring + damping
+instead, so that the friction force never exceeds Coulomb's bound. When the limit is
+reached the spring is rescaled to carry mu_s |F_n| along the tested force and no
+damping acts that step.
 
 Rolling friction: as type C, the damping torque acts in full while the spring torque
 is below mu_r R* |F_n| (at contact onset it can then exceed that bound);
@@ -33,7 +37,7 @@ class ContactOptions:
     """Switches of the contact model (see ``SolverOptions`` for the Python side)."""
 
     clip_attractive: int  # 1: F_n >= 0
-    coulomb_spring_only: int  # 1: test only the spring force against mu |F_n| (0: spring + damping)
+    coulomb_spring_only: int  # 1 (default): test only the spring force against mu |F_n| (0: spring + damping)
     rolling_cap_total: int  # 1: cap spring + damping rolling torque at mu_r R* |F_n| (0: the spring, as type C)
     eta_r: real  # rolling viscous damping ratio
     f_r: real  # factor on the rolling damping torque at the cap

@@ -43,8 +43,9 @@ class SolverOptions:
         Clip the total normal force at zero (default False: attraction allowed at
         the end of a contact, so that the rebound speed ratio equals e).
     coulomb_spring_only : bool
-        Test only the tangential spring force against mu_s |F_n| (default False:
-        spring + damping, so that |F_t| <= mu_s |F_n| always).
+        Test the tangential spring force alone against mu_s |F_n| (default True, as
+        docs/contact-model.md and LIGGGHTS; the damping then acts in full below the
+        cap); False tests spring + damping, so that |F_t| <= mu_s |F_n| always.
     rolling_cap_total : bool
         Cap the total rolling torque (spring + damping) at mu_r R* |F_n| (default False:
         type C as in contact-model.md, which caps the spring and lets the damping act
@@ -66,7 +67,7 @@ class SolverOptions:
     force_dt: bool = False
     integrator: str = "euler"
     clip_attractive: bool = False
-    coulomb_spring_only: bool = False
+    coulomb_spring_only: bool = True
     rolling_cap_total: bool = False
     eta_r: float = 0.3
     f_r: float = 0.0

@@ -27,10 +27,17 @@ impulse is mu * integral |F_n| dt > mu J_n (by 6.7 % for e = 0.5, 0.008 % for
 e = 0.98, 0 for e = 1). Rigid-body theory assumes F_n >= 0; the cases with e = 0.5
 (6, 7, 8) therefore run with clip_attractive=True, where F_n >= 0 holds and the
 rebound ratio is the clipped one (0.550 for e = 0.5, contact-model.md), and a
-separate test checks the default mode against the integral of |F_n|. Gross sliding
-needs the Coulomb cap on the total tangential force (spring + damping), the engine's
-default; with coulomb_spring_only=True the damping exceeds the cap early in a contact
-and adds 7-9 % friction impulse for e = 0.5 (a test documents that option).
+separate test checks the default mode against the integral of |F_n|.
+
+Coulomb cap: the engine's default (contact-model.md, LIGGGHTS) tests the tangential
+spring force alone against mu |F_n|, so the tangential damping acts in full below the
+cap and the total friction force exceeds mu |F_n| early in a contact: rigid-body
+gross-sliding theory (|F_t| = mu |F_n| throughout) does not hold for it (7-9 % more
+friction impulse for e = 0.5, a test shows it). The gross-sliding closed forms of
+cases 6-8 therefore run with coulomb_spring_only=False (the cap on spring + damping),
+where the theory holds; the default is checked against an independent integration of
+the contact model's equations at small oblique impact angles, where the two variants
+differ by 5-25 %.
 """
 
 import logging
@@ -446,7 +453,8 @@ def _two_sphere_sweep(device, r1, r2, v1, v2, spins1, spins2, clip):
         b.set_interaction(al, al, Interaction(CASE678_MU, 0.0, CASE678_E), world=w)
         b.add_sphere(w, (-r1 - gap1, 0.0, 0.0), r1, al, velocity=(v1, 0.0, 0.0), omega=tuple(s1))
         b.add_sphere(w, (r2 + gap2, 0.0, 0.0), r2, al, velocity=(v2, 0.0, 0.0), omega=tuple(s2))
-    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt, force_dt=True, clip_attractive=clip))
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt, force_dt=True, clip_attractive=clip,
+                                                        coulomb_spring_only=False))  # rigid-body theory: |F_t| <= mu |F_n|
     x0, v0, w0 = sim.state.positions(), sim.state.velocities(), sim.state.angular_velocities()
     advance_through_contact(sim, 20 * STEPS_PER_CONTACT)
     n = len(spins1)
@@ -597,8 +605,8 @@ def test_case6_default_mode_friction_impulse_is_mu_times_integral_of_abs_fn(devi
 
 
 def test_tangential_force_never_exceeds_coulomb_limit(device):
-    """Coulomb's law: at every step of a contact |F_t| <= mu |F_n|, damping included (the
-    default tests the total tangential force against the cap). Forces are read as
+    """Coulomb's law: at every step of a contact |F_t| <= mu |F_n|, damping included, with
+    coulomb_spring_only=False (the cap tests the total tangential force). Forces are read as
     m dv/dt (symplectic Euler), tangential from v_x, normal from v_z; case 6 at
     omega_0 = 40 rad/s, where the tangential damping alone would reach ~18 |F_n| early
     in the contact."""
@@ -655,14 +663,97 @@ def test_case8_unequal_spheres_gross_sliding_values(device):
         assert abs(r["w"][k, 1, 2] / w2[2] - 1) < TOL_COR, (o, r["w"][k, 1, 2], w2[2])
 
 
-def test_coulomb_spring_only_option_lets_damping_exceed_the_cap(device):
-    """With SolverOptions(coulomb_spring_only=True) (LIGGGHTS' test of the spring force
-    alone) the undamped-by-the-cap tangential damping adds friction impulse early in a
-    sliding contact: case 6 (clipped) then exceeds the rigid-body friction impulse
-    mu J_n by more than 5 % (measured 7-9 %), while the default stays within 2 %."""
+def test_default_spring_only_cap_lets_damping_exceed_mu_fn(device):
+    """The default Coulomb test (the spring force alone, contact-model.md and LIGGGHTS)
+    leaves the tangential damping uncapped early in a sliding contact: case 6 (clipped)
+    then exceeds the rigid-body friction impulse mu J_n by more than 5 % (measured 7-9 %),
+    while coulomb_spring_only=False stays within 2 % (test_case6_spinning_...)."""
     omegas = np.array([10.0, 40.0])
-    sim, m, R = _case6(device, omegas, clip=True, spring_only=True)
+    sim, m, R = _case6(device, omegas, clip=True, spring_only=SolverOptions().coulomb_spring_only)
+    assert SolverOptions().coulomb_spring_only
     v = sim.state.velocities()
     en = v[:, 2] / CASE678_V
     rigid = np.sign(omegas) * CASE678_MU * (1 + en) * CASE678_V
     assert np.all(v[:, 0] / rigid - 1 > 0.05), v[:, 0] / rigid
+
+
+# ---------------------------------------------------------------------------- the default Coulomb test
+def spec_oblique_impact(R, V, theta, e, mu, props, spring_only, steps_per_contact=20000):
+    """Independent integration of contact-model.md for a sphere (radius R, material
+    props = (E, nu, rho)) hitting a plane of the same material at speed V, angle theta
+    from the normal, no spin, no gravity, no rolling friction; planar (x, z, omega_y).
+
+    Per step (dt = t_c / steps_per_contact, symplectic Euler): overlap delta = R - z;
+    F_n = (4/3) E* sqrt(R delta) delta - 2 sqrt(5/6) |beta| sqrt(S_n m) v_z;
+    lever c = R - delta/2, slip v_t = v_x - c omega_y; spring xi += v_t dt;
+    F_t = -S_t xi - 2 sqrt(5/6) |beta| sqrt(S_t m) v_t; Coulomb: if |S_t xi| (spring_only)
+    or |F_t| (else) exceeds mu |F_n|, F_t = mu |F_n| along the tested force and
+    xi = -F_t / S_t; torque -c F_t about y. Returns (v_x', omega_y') after the contact."""
+    E, nu, rho = props
+    m = sphere_mass(props, R)
+    es = e_star(props, props)
+    G = E / (2 * (1 + nu))
+    gs = G / (2 * (2 - nu))
+    tc, _, _ = hertz(m, R, es, V)
+    dt = tc / steps_per_contact
+    beta = abs(math.log(e)) / math.sqrt(math.log(e) ** 2 + math.pi ** 2)
+    damp = 2 * math.sqrt(5 / 6) * beta
+    inertia = 0.4 * m * R * R
+    z, vz, vx, w, xi = R, -V * math.cos(theta), V * math.sin(theta), 0.0, 0.0
+    while True:
+        d = R - z
+        if d <= 0.0:
+            if vz > 0.0:
+                return vx, w
+            fn = ft = 0.0
+            c = R
+            xi = 0.0
+        else:
+            sq = math.sqrt(R * d)
+            s_n, s_t = 2 * es * sq, 8 * gs * sq
+            fn = 4.0 / 3.0 * es * sq * d - damp * math.sqrt(s_n * m) * vz
+            c = R - 0.5 * d
+            vt = vx - c * w
+            xi += vt * dt
+            f_spring = -s_t * xi
+            ft = f_spring - damp * math.sqrt(s_t * m) * vt
+            tested = f_spring if spring_only else ft
+            if abs(tested) > mu * abs(fn):
+                ft = math.copysign(mu * abs(fn), tested)
+                xi = -ft / s_t
+        vz += fn / m * dt
+        vx += ft / m * dt
+        w += -c * ft / inertia * dt
+        z += vz * dt
+
+
+def test_default_coulomb_cap_matches_an_independent_integration_of_the_spec(device):
+    """Al-alloy sphere R = 10 mm at 1 m/s onto an Al-alloy plane at 5 and 10 deg from the
+    normal, e = 0.5, mu = 0.3 (sticking and micro-slip): the default (spring-only Coulomb
+    test, t_c / 200) agrees with :func:`spec_oblique_impact` at 100 x finer steps within
+    TOL_COR in v_x' and omega_y' (measured 0.1-1.2 %), while the spec integrated with the
+    other variant (spring + damping tested) differs by more than 2.5 TOL_COR (measured
+    5-25 %): the test tells the variants apart."""
+    R, V, e, mu = 0.01, 1.0, 0.5, 0.3
+    angles = np.radians([5.0, 10.0])
+    m = sphere_mass(AL_ALLOY, R)
+    tc, _, _ = hertz(m, R, e_star(AL_ALLOY, AL_ALLOY), V)
+    dt = tc / STEPS_PER_CONTACT
+    b = ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    al = b.add_material(make_material("al", AL_ALLOY))
+    b.set_interaction(al, al, Interaction(mu, 0.0, e))
+    for th in angles:
+        w = b.add_world()
+        vn = V * math.cos(th)
+        b.add_sphere(w, (0.0, 0.0, R + 2.5 * vn * dt), R, al, velocity=(V * math.sin(th), 0.0, -vn))
+        b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), al)
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt, force_dt=True))
+    advance_through_contact(sim, 20 * STEPS_PER_CONTACT)
+    v, w = sim.state.velocities(), sim.state.angular_velocities()
+    for k, th in enumerate(angles):
+        vx, wy = spec_oblique_impact(R, V, th, e, mu, AL_ALLOY, spring_only=True)
+        vx_other, wy_other = spec_oblique_impact(R, V, th, e, mu, AL_ALLOY, spring_only=False)
+        _report("default Coulomb test at", np.degrees(th), "deg: engine", v[k, 0], w[k, 1], "spec", vx, wy,
+                "other variant", vx_other, wy_other)
+        assert rel(v[k, 0], vx) < TOL_COR and rel(w[k, 1], wy) < TOL_COR, (v[k, 0], vx, w[k, 1], wy)
+        assert max(rel(vx_other, vx), rel(wy_other, wy)) > 2.5 * TOL_COR
