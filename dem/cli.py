@@ -107,6 +107,11 @@ def run(scene, device, out_dir, vtk, coarse, seed, overwrite, resume, time_limit
     """Run SCENE (a TOML scene file) and write HDF5 snapshots and VTK files."""
     device = _device(device)
     if _is_rig_scene(scene):
+        given = [n for n, v in (("--overwrite", overwrite), ("--resume", resume), ("--time-limit", time_limit),
+                                ("--strict", strict), ("--max-removed", max_removed),
+                                ("--separate-overlaps", separate_overlaps), ("--contacts", contacts)) if v]
+        if given:
+            raise click.UsageError(f"{', '.join(given)} apply to generic scenes only, not yet to rig scenes")
         _run_rig(scene, device, out_dir, vtk, coarse, seed)
         return
     if coarse is not None or seed is not None:

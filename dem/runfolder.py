@@ -3,7 +3,8 @@
 Everything here is independent of what is simulated, so that ``dem run`` and a rig
 runner (``calibrate rig``) share it. A run goes through four pieces:
 
-1. :func:`prepare` checks the output folder against a mode:
+1. :func:`prepare` checks the output folder against a mode (:func:`check` does the same
+   without changing anything, to refuse before a long set-up):
 
    - ``"new"``: the folder must be missing or empty; a folder that holds a previous run
      (any of :data:`RUN_MARKERS`) raises :class:`RunFolderError`, whose message says to
@@ -80,6 +81,34 @@ def _marker(path: Path) -> str | None:
     return None
 
 
+def check(path, mode: str = "new") -> tuple[Path, list[Path], str | None]:
+    """Check the output folder ``path`` for ``mode`` without changing anything (a runner
+    calls it before building, so that a refusal comes at once and a scene error leaves an
+    old run in place); returns (path, its entries, the run marker found or None).
+
+    Raises
+    ------
+    RunFolderError
+        As :func:`prepare`.
+    """
+    if mode not in MODES:
+        raise ValueError(f"mode = {mode!r} is not allowed; use one of {list(MODES)}")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise RunFolderError(f"{p} is a file, not a folder; give a folder for the run's output")
+    entries = sorted(p.iterdir()) if p.exists() else []
+    marker = _marker(p) if entries else None
+    if entries and marker is None:
+        raise RunFolderError(f"{p} is not empty and holds no previous run ({len(entries)} entries, e.g. "
+                             f"{entries[0].name}); choose an empty or new folder")
+    if mode == "new" and marker:
+        raise RunFolderError(f"{p} holds a previous run ({marker}); pass --overwrite to start clean (its files are "
+                             f"removed) or --resume to continue it")
+    if mode == "resume" and not marker:
+        raise RunFolderError(f"{p} holds no previous run to resume; run without --resume")
+    return p, entries, marker
+
+
 def prepare(path, mode: str = "new") -> "RunFolder":
     """Check (and for ``"overwrite"`` empty) the output folder ``path`` for ``mode``.
 
@@ -98,21 +127,7 @@ def prepare(path, mode: str = "new") -> "RunFolder":
         The folder holds a previous run and ``mode`` is "new", holds none and ``mode`` is
         "resume", or holds other files (refused in every mode).
     """
-    if mode not in MODES:
-        raise ValueError(f"mode = {mode!r} is not allowed; use one of {list(MODES)}")
-    p = Path(path)
-    if p.exists() and not p.is_dir():
-        raise RunFolderError(f"{p} is a file, not a folder; give a folder for the run's output")
-    entries = sorted(p.iterdir()) if p.exists() else []
-    marker = _marker(p) if entries else None
-    if entries and marker is None:
-        raise RunFolderError(f"{p} is not empty and holds no previous run ({len(entries)} entries, e.g. "
-                             f"{entries[0].name}); choose an empty or new folder")
-    if mode == "new" and marker:
-        raise RunFolderError(f"{p} holds a previous run ({marker}); pass --overwrite to start clean (its files are "
-                             f"removed) or --resume to continue it")
-    if mode == "resume" and not marker:
-        raise RunFolderError(f"{p} holds no previous run to resume; run without --resume")
+    p, entries, marker = check(path, mode)
     if mode == "overwrite" and marker:
         for e in entries:
             shutil.rmtree(e) if e.is_dir() and not e.is_symlink() else e.unlink()
@@ -339,9 +354,9 @@ class Progress:
     """Progress of a run: a rich bar on a terminal, plain log lines otherwise.
 
     Call :meth:`update` after every chunk with the current figures; on a terminal the bar
-    moves, otherwise a line is logged (logger ``dem.progress``, to ``run.log`` and stdout)
-    when ``interval_s`` wall seconds have passed since the last one, and at the end
-    (:meth:`close` with ``final=True`` figures).
+    moves. A line is logged (logger ``dem.progress``: to ``run.log``, and to stdout when
+    it is not a terminal) when ``interval_s`` wall seconds have passed since the last one,
+    and at the end (:meth:`close` with figures).
     """
 
     def __init__(self, total_time: float, *, interval_s: float = 5.0, description: str = "run",
@@ -381,8 +396,8 @@ class Progress:
                 f"{_hms(left)}")
 
     def due(self) -> bool:
-        """Whether a plain line is due (always False on a terminal, which updates every chunk)."""
-        return not self.terminal and time.perf_counter() - self._last >= self.interval_s
+        """Whether a progress line is due (``interval_s`` wall seconds since the last one)."""
+        return time.perf_counter() - self._last >= self.interval_s
 
     def start(self, t: float) -> None:
         """Mark the simulated time the run (or the resumed part) starts from."""
@@ -395,7 +410,6 @@ class Progress:
         removed) and is called only when a line is written."""
         if self._bar is not None:
             self._bar.update(self._task, completed=min(t, self.total_time), info=f"{t:.4g} / {self.total_time:.4g} s")
-            return
         if not self.due() or figures is None:
             return
         self._last = time.perf_counter()
@@ -406,9 +420,9 @@ class Progress:
         if self._bar is not None:
             self._bar.stop()
             self._bar = None
+        if figures is not None and t is not None:
+            self.log.info(self.line(t, steps, *figures()))
         if self._stdout is not None:
-            if figures is not None and t is not None:
-                self.log.info(self.line(t, steps, *figures()))
             self.log.removeHandler(self._stdout)
             self._stdout = None
 

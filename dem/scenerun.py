@@ -106,8 +106,9 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
 
     scene_path = Path(scene_path)
     sc = load_scene(scene_path)
-    folder = runfolder.prepare(out_dir, mode)
-    if folder.resuming:
+    runfolder.check(out_dir, mode)
+    folder = runfolder.prepare(out_dir, mode) if mode == "resume" else None
+    if mode == "resume":
         previous = folder.read_result() or {}
         if previous.get("status") == "complete":
             log.info("%s: the run in %s is complete; nothing to resume", scene_path, folder.path)
@@ -118,13 +119,13 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
                 f"differs); resume it with that scene, or pass --overwrite to start again")
     model, state = sc.build(device)
     sim = Simulation(model, state, sc.options)
-    h5 = folder.file("snapshots.h5")
+    h5 = Path(out_dir) / "snapshots.h5"
     guard = SpeedGuard(model, state, sim.dt)
     limit = max_removed_fraction if max_removed_fraction is not None else (
         sc.max_removed_fraction if sc.max_removed_fraction is not None else DEFAULT_MAX_REMOVED)
     warnings = []
     moved = 0
-    if folder.resuming:
+    if mode == "resume":
         if not h5.exists() or not list_snapshots(h5):
             raise runfolder.RunFolderError(f"{folder.path} holds no snapshot to resume from; pass --overwrite")
         restore(sim, h5)
@@ -138,6 +139,7 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
             hint = "" if separate else " (or pass --separate-overlaps to move them apart before the run)"
             raise DeepOverlapError(f"{scene_path}: deep overlaps at insertion: {ov.message(model, DEFAULT_FRACTION)}; "
                                    f"insert the particles apart{hint}")
+        folder = runfolder.prepare(out_dir, mode)  # only now: a refused scene leaves an old run in place
     argv = list(argv) if argv is not None else None
     progress = folder.open_log(sc.duration, interval_s=progress_interval_s, description=scene_path.name,
                                terminal=terminal)
@@ -187,7 +189,9 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
                     if over.any():
                         warned |= over
                         w = int(np.nonzero(over)[0][0])
-                        msg = (f"{int(sim.state.removed_counts()[w])} of the bodies of world {w} ({100 * frac[w]:.1f} %) "
+                        n_w = int(np.count_nonzero(model.host["body_world"] == w))
+                        msg = (f"{int(sim.state.removed_counts()[w])} of the {n_w} bodies of world {w} "
+                               f"({100 * frac[w]:.1f} %) "
                                f"left the domain by step {sim.state.step}, more than the allowed {100 * limit:g} % "
                                f"(simulation.max_removed_fraction)")
                         if strict:
@@ -213,17 +217,24 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
         progress.close()
         folder.close_log()
         raise
+    except BaseException:  # KeyboardInterrupt (a second Ctrl-C) and the unforeseen: leave the log usable
+        progress.close()
+        folder.close_log()
+        raise
     status = "partial" if sim.state.step < total else "complete"
-    progress.close(sim.state.time, sim.state.step, lambda: _figures(sim))
-    res = result(status)
-    if status == "partial":
-        log.warning("run stopped (%s) at step %d of %d (t = %.6g s); snapshot with restart data in %s; continue with: %s",
-                    stopped, sim.state.step, total, sim.state.time, h5, res["continue_with"])
-    elif vtk:
-        res["files"]["vtk"] = _export_vtk(h5, folder, model, contacts, sim.dt, warnings)
-    folder.write_result(res)
-    log.info("run %s at step %d (t = %.6g s) in %.1f s", status, sim.state.step, sim.state.time, res["wall_s"])
-    folder.close_log()
+    try:
+        progress.close(sim.state.time, sim.state.step, lambda: _figures(sim))
+        res = result(status)
+        if status == "partial":
+            folder.record(logging.WARNING, f"run stopped ({stopped}) at step {sim.state.step} of {total} (t = "
+                          f"{sim.state.time:.6g} s); snapshot with restart data in {h5}; continue with: "
+                          f"{res['continue_with']}")
+        elif vtk:
+            res["files"]["vtk"] = _export_vtk(h5, folder, model, contacts, sim.dt, warnings)
+        folder.write_result(res)
+        log.info("run %s at step %d (t = %.6g s) in %.1f s", status, sim.state.step, sim.state.time, res["wall_s"])
+    finally:
+        folder.close_log()
     return res
 
 

@@ -230,6 +230,11 @@ class Solver:
                      state_out.removed.numpy().tolist())
         self._rebuild = bool(flags[integrate.FLAG_REBUILD])
 
+    def refresh_loads(self):
+        """Recompute the loads at the next step without rebuilding any list (after bodies
+        were deactivated in place: the contact kernels skip them)."""
+        self._forces_valid = False
+
     def invalidate(self):
         """Force a neighbour-list rebuild and fresh loads at the next step (after editing a state)."""
         self._rebuild = True

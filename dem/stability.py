@@ -127,7 +127,7 @@ class SpeedGuard:
         b = int(np.argmax(v))
         raise UnstableRunError(
             f"unstable: body {b} of world {w} moves at {v[b]:.4g} m/s at step {state.step} (t = {state.time:.6g} s), "
-            f"far above the {self.limit[w]:.3g} m/s this scene can produce ({self.margin:g} x (free fall from "
+            f"above the {self.limit[w]:.3g} m/s bound of what this scene can produce ({self.margin:g} x (free fall from "
             f"{self.height[w]:.3g} m: {self.v_fall[w]:.3g} m/s + wall speeds {self.v_walls[w]:.3g} m/s + initial speeds {self.v0[w]:.3g} m/s) + "
             f"1 m/s); likely cause: {self.likely_cause()}")
 

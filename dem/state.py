@@ -84,8 +84,17 @@ class State:
 
     # ---------------------------------------------------------------- host views
     def positions(self) -> np.ndarray:
-        """Body centres of mass (n_bodies, 3), m."""
+        """Centres of mass of ALL bodies (n_bodies, 3), m, indexed by body id.
+
+        Bodies that are not active (waiting to be inserted, left the domain, or removed)
+        are included with their last position; mask with :meth:`active`, or use
+        :meth:`active_positions` for the live bodies only."""
         return self.kin.body_x.numpy().astype(float)
+
+    def active_positions(self) -> tuple[np.ndarray, np.ndarray]:
+        """(body ids, centres of mass) of the active bodies only: ((n,), (n, 3)), m."""
+        ids = np.nonzero(self.active())[0]
+        return ids, self.positions()[ids]
 
     def velocities(self) -> np.ndarray:
         return self.kin.body_v.numpy().astype(float)

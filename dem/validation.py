@@ -17,7 +17,7 @@ def check_finite(name: str, value) -> float:
     """Return ``value`` as a float, or raise if it is not a finite number (a string that
     spells a number is not one: a scene file must not hide a typo)."""
     if isinstance(value, (str, bytes, bool)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
+        raise ValueError(f"{name} = {value!r} is not a number; a finite real number is required")
     try:
         v = float(value)
     except (TypeError, ValueError):

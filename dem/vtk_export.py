@@ -5,7 +5,11 @@
 material, clump and world ids; glyph them with spheres scaled by "radius" in
 ParaView) and the walls at that time as surfaces (``walls_NNNNNNNN.vtp``).
 :func:`export_file` does every snapshot of an HDF5 file and writes
-``spheres.pvd`` / ``walls.pvd`` time series.
+``spheres.pvd`` / ``walls.pvd`` time series. :func:`export_contacts` writes a contact
+network (:func:`dem.contact_network.contact_network`) as lines between the centres of
+touching spheres with cell data normal_force and overlap (``contacts_NNNNNNNN.vtp``;
+:func:`write_contacts_series` makes ``contacts.pvd``): force chains, as LIGGGHTS users
+draw from ``dump local``.
 """
 
 from pathlib import Path

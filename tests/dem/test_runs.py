@@ -258,3 +258,38 @@ def test_lost_particles_warn_or_with_strict_stop(device, tmp_path):
     assert "left the domain" in (out / "run.log").read_text()
     res = dem_run(scene, "--device", device, "--out", out, "--no-vtk", "--overwrite", "--strict")
     assert res.exit_code == 1 and "left the domain" in res.output and "--strict" in res.output
+
+
+def test_contacts_option_writes_the_contact_network_per_output(device, tmp_path):
+    pytest.importorskip("pyvista")
+    scene = write_scene(tmp_path, base_scene())
+    out = tmp_path / "out"
+    res = dem_run(scene, "--device", device, "--out", out, "--contacts")
+    assert res.exit_code == 0, res.output
+    files = sorted(p.name for p in (out / "vtk").glob("contacts_*.vtp"))
+    assert files == [f"contacts_{s:08d}.vtp" for s in range(0, 1001, 200)]
+    assert (out / "vtk" / "contacts.pvd").read_text().count("<DataSet") == 6
+
+
+def test_overwrite_with_a_bad_scene_keeps_the_previous_run(device, tmp_path):
+    """The folder is emptied only once the new scene has loaded, built and passed the
+    overlap check: a scene error leaves the old run whole."""
+    scene = write_scene(tmp_path, base_scene())
+    out = tmp_path / "out"
+    assert dem_run(scene, "--device", device, "--out", out, "--no-vtk").exit_code == 0
+    d = base_scene()
+    d["particles"][0]["count"] = "20"
+    bad = write_scene(tmp_path, d, name="bad.toml")
+    res = dem_run(bad, "--device", device, "--out", out, "--no-vtk", "--overwrite")
+    assert res.exit_code == 1 and "particles[0].count" in res.output
+    assert list_snapshots(out / "snapshots.h5") == [0, 200, 400, 600, 800, 1000]
+
+
+def test_on_a_terminal_the_bar_shows_and_run_log_still_gets_the_lines(device, tmp_path, capsys):
+    scene = write_scene(tmp_path, base_scene())
+    out = tmp_path / "out"
+    res = run_scene(scene, device, out, vtk=False, terminal=True, progress_interval_s=0.0)
+    assert res["status"] == "complete"
+    assert not [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("t = ")]  # no plain lines
+    lines = [ln for ln in (out / "run.log").read_text().splitlines() if "dem.progress: t = " in ln]
+    assert len(lines) == 6 and "step 1000" in lines[-1]

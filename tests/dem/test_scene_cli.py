@@ -267,7 +267,7 @@ def test_a_string_where_a_number_belongs_names_the_key(tmp_path):
     assert scene_error(tmp_path, d) == 'interactions[1].sliding must be a number, got "0.36"'
     d = base_scene()
     d["walls"][0]["center"] = ["0", 0.0, 0.05]
-    assert scene_error(tmp_path, d) == "walls[0]: wall center[0] must be a number, got '0'"
+    assert scene_error(tmp_path, d) == "walls[0]: wall center[0] = '0' is not a number; a finite real number is required"
 
 
 def test_empty_particles_says_there_are_no_particles(tmp_path):
