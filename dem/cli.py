@@ -85,7 +85,7 @@ def _is_rig_scene(path: Path) -> bool:
 @click.argument("scene", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:N")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
-              show_default=True, help="Output folder (snapshots.h5, vtk/; rigs: screenshot.png, result.json)")
+              show_default=True, help="Output folder (snapshots.h5, vtk/, run.log, result.json, provenance/; rigs: screenshot.png)")
 @click.option("--vtk/--no-vtk", default=True, show_default=True, help="Also export VTK files for ParaView")
 @click.option("--coarse", type=float, default=None, help="Rig scenes: particle size factor (overrides [rig] coarse)")
 @click.option("--seed", type=int, default=None, help="Rig scenes: random seed (overrides [rig] seed)")
@@ -101,7 +101,7 @@ def _is_rig_scene(path: Path) -> bool:
 @click.option("--separate-overlaps", is_flag=True, help="Move bodies inserted deep into each other apart before the run")
 @click.option("--contacts", is_flag=True, help="Also write the contact network (normal force, overlap) as VTK lines")
 @click.option("--progress-interval", type=click.FloatRange(min=0), default=5.0, show_default=True,
-              help="Wall seconds between progress lines when stdout is not a terminal")
+              help="Wall seconds between progress lines (in run.log; on stdout when it is not a terminal)")
 def run(scene, device, out_dir, vtk, coarse, seed, overwrite, resume, time_limit, strict, max_removed,
         separate_overlaps, contacts, progress_interval):
     """Run SCENE (a TOML scene file) and write HDF5 snapshots and VTK files."""

@@ -1,7 +1,7 @@
 """The contact network of a state: particle pairs in contact with their normal force.
 
-:func:`contact_network` finds the touching pairs on the host (a k-d tree per world,
-independent of the solver's lists) and evaluates, for every touching pair of spheres of different bodies, the overlap and the
+:func:`contact_network` finds the touching pairs on the host
+(:func:`dem.overlaps.overlapping_sphere_pairs`, independent of the solver's lists) and evaluates, for every touching pair of spheres of different bodies, the overlap and the
 normal force of the contact model (Hertz spring plus Tsuji damping with the normal
 relative velocity at the contact point, as :func:`dem.contact_laws.hertz_mindlin`;
 clipped at zero with ``clip_attractive``). ParaView draws it as lines
@@ -27,38 +27,19 @@ def contact_network(sim) -> dict:
         ``overlap`` (P,), m; ``normal_force`` (P,) signed normal force on i along the
         normal, N (> 0: repulsive); ``x_i``, ``x_j`` (P, 3) sphere centres, m.
     """
-    from scipy.spatial import cKDTree
+    from .overlaps import overlapping_sphere_pairs
 
     m = sim.model
     st = sim.state
     h = m.host
-    empty = dict(i=np.zeros(0, int), j=np.zeros(0, int), body_i=np.zeros(0, int), body_j=np.zeros(0, int),
-                 world=np.zeros(0, int), point=np.zeros((0, 3)), normal=np.zeros((0, 3)), overlap=np.zeros(0),
-                 normal_force=np.zeros(0), x_i=np.zeros((0, 3)), x_j=np.zeros((0, 3)))
-    if m.n_spheres == 0:
-        return empty
-    x = st.sphere_positions()
     r = h["sphere_radius"]
     sb = h["sphere_body"]
-    act = st.active()
-    live = act[sb]
-    found = []
-    for w in range(m.n_worlds):
-        idx = np.nonzero((h["sphere_world"] == w) & live)[0]
-        if len(idx) > 1:
-            cand = cKDTree(x[idx]).query_pairs(2.0 * float(r[idx].max()), output_type="ndarray")
-            found.append(idx[cand])
-    if not found or not sum(len(f) for f in found):
-        return empty
-    ij = np.concatenate(found)
-    i, j = ij[:, 0], ij[:, 1]
+    x = st.sphere_positions()
+    i, j, delta = overlapping_sphere_pairs(m, x, st.active()[sb] if m.n_spheres else np.zeros(0, bool))
     d = x[i] - x[j]
     dist = np.linalg.norm(d, axis=1)
-    delta = r[i] + r[j] - dist
-    keep = (delta > 0) & (dist > 0) & (sb[i] != sb[j])
+    keep = dist > 0
     i, j, d, dist, delta = i[keep], j[keep], d[keep], dist[keep], delta[keep]
-    if len(i) == 0:
-        return empty
     n = d / dist[:, None]
     bi, bj = sb[i], sb[j]
     xb = st.positions()

@@ -90,30 +90,50 @@ def _deep_in_walls(kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa:
                 out[s] = k
 
 
-def _pairs(model, x_s, active_s, fraction):
+def overlapping_sphere_pairs(model, x_s, active_s):
+    """Overlapping sphere pairs of different bodies in one world (a k-d tree per world).
+
+    Parameters
+    ----------
+    model : dem.model.Model
+    x_s : (S, 3) float
+        Sphere centres, m.
+    active_s : (S,) bool
+        Spheres of active bodies.
+
+    Returns
+    -------
+    i, j : (P,) int
+        Sphere ids.
+    overlap : (P,) float
+        r_i + r_j - |x_i - x_j| > 0, m.
+    """
     from scipy.spatial import cKDTree
 
     r = model.host["sphere_radius"]
     sb = model.host["sphere_body"]
     sw = model.host["sphere_world"]
-    found, depth = [], []
+    found = [np.zeros((0, 2), int)]
     for w in range(model.n_worlds):
         idx = np.nonzero((sw == w) & active_s)[0]
-        if len(idx) < 2:
-            continue
-        tree = cKDTree(x_s[idx])
-        cand = tree.query_pairs(2.0 * float(r[idx].max()), output_type="ndarray")
-        if len(cand) == 0:
-            continue
-        i, j = idx[cand[:, 0]], idx[cand[:, 1]]
-        d = r[i] + r[j] - np.linalg.norm(x_s[i] - x_s[j], axis=1)
-        rel = d / np.minimum(r[i], r[j])
-        keep = (rel > fraction) & (sb[i] != sb[j])
-        found.append(np.column_stack([sb[i][keep], sb[j][keep]]))
-        depth.append(rel[keep])
-    if not found:
-        return np.zeros((0, 2), int), np.zeros(0)
-    return np.concatenate(found).astype(int), np.concatenate(depth)
+        if len(idx) > 1:
+            found.append(idx[cKDTree(x_s[idx]).query_pairs(2.0 * float(r[idx].max()), output_type="ndarray")])
+    ij = np.concatenate(found).astype(int)
+    i, j = ij[:, 0], ij[:, 1]
+    overlap = r[i] + r[j] - np.linalg.norm(x_s[i] - x_s[j], axis=1)
+    keep = (overlap > 0) & (sb[i] != sb[j])
+    return i[keep], j[keep], overlap[keep]
+
+
+def _pairs(model, x_s, active_s, fraction):
+    """Body pairs whose spheres overlap by more than ``fraction`` of the smaller radius, and
+    that overlap over the smaller radius."""
+    r = model.host["sphere_radius"]
+    sb = model.host["sphere_body"]
+    i, j, overlap = overlapping_sphere_pairs(model, x_s, active_s)
+    rel = overlap / np.minimum(r[i], r[j])
+    deep = rel > fraction
+    return np.column_stack([sb[i][deep], sb[j][deep]]), rel[deep]
 
 
 def find_deep_overlaps(sim, fraction: float = DEFAULT_FRACTION) -> Overlaps:
@@ -166,28 +186,19 @@ def separate_overlaps(sim, fraction: float = DEFAULT_FRACTION, max_rounds: int =
     target = 0.5 * fraction
     for _ in range(max_rounds):
         xs = x[sb] + off
-        pairs, _ = _pairs(m, xs, active_s, target)
-        if len(pairs) == 0:
+        i, j, overlap = overlapping_sphere_pairs(m, xs, active_s)
+        if not np.any(overlap > target * np.minimum(r[i], r[j])):
             break
-        # push the deepest sphere pair of each body pair apart
-        from scipy.spatial import cKDTree
-
+        # push every overlapping sphere pair apart to touching, half each way (the next
+        # round's test then has room to pass)
+        d = xs[i] - xs[j]
+        dist = np.linalg.norm(d, axis=1)
+        n = np.where(dist[:, None] > 0, d / np.maximum(dist, 1e-300)[:, None], np.array([1.0, 0.0, 0.0]))
         shift = np.zeros_like(x)
-        for w in np.unique(m.host["body_world"][pairs[:, 0]]):
-            idx = np.nonzero((m.host["sphere_world"] == w) & active_s)[0]
-            tree = cKDTree(xs[idx])
-            cand = tree.query_pairs(2.0 * float(r[idx].max()), output_type="ndarray")
-            i, j = idx[cand[:, 0]], idx[cand[:, 1]]
-            d = xs[i] - xs[j]
-            dist = np.linalg.norm(d, axis=1)
-            excess = r[i] + r[j] - dist  # apart to touching: the next round's test has room to pass
-            keep = (excess > 0) & (sb[i] != sb[j])
-            i, j, d, dist, excess = i[keep], j[keep], d[keep], dist[keep], excess[keep]
-            n = np.where(dist[:, None] > 0, d / np.maximum(dist, 1e-300)[:, None], np.array([1.0, 0.0, 0.0]))
-            np.add.at(shift, sb[i], 0.5 * excess[:, None] * n)
-            np.add.at(shift, sb[j], -0.5 * excess[:, None] * n)
-            moved.update(sb[i].tolist())
-            moved.update(sb[j].tolist())
+        np.add.at(shift, sb[i], 0.5 * overlap[:, None] * n)
+        np.add.at(shift, sb[j], -0.5 * overlap[:, None] * n)
+        moved.update(sb[i].tolist())
+        moved.update(sb[j].tolist())
         x = x + shift
     else:
         raise DeepOverlapError(f"bodies still overlap by more than {100 * fraction:g} % of a radius after {max_rounds} "

@@ -10,6 +10,8 @@ m, times in s, angles in rad. Example (``assets/scenes/drop.toml``)::
     gravity = [0.0, 0.0, -9.81]
     seed = 1
     worlds = 1                # replicas of the scene, each with its own seed
+    max_removed_fraction = 0.01   # share of a world's bodies that may leave the domain
+                                  # (more: a warning; an error with dem run --strict)
 
     [[materials]]
     name = "pellet"

@@ -1,7 +1,8 @@
 """Stop on nonsense: a speed bound a scene cannot exceed, and bodies lost from the domain.
 
 :class:`SpeedGuard` is checked once per chunk (a small reduction kernel over the bodies,
-never inside the per-step kernels). The bound of each world is
+never inside the per-step kernels; a body that left the domain keeps its last velocity,
+so one that flew out between two checks is caught too). The bound of each world is
 
     v_max = margin * (sqrt(2 |g| H) + v_walls + v_0) + floor
 
@@ -36,9 +37,10 @@ class LostParticlesError(RuntimeError):
 
 @wp.kernel
 def _max_speed(kin: Kinematics, bo: Bodies, out: wp.array(dtype=real)):
+    # every body: an inactive one keeps the velocity it had when it left the domain (or was
+    # removed), so a body that flew out between two checks is still seen
     b = wp.tid()
-    if kin.body_active[b] != 0:
-        wp.atomic_max(out, bo.world[b], wp.length(kin.body_v[b]))
+    wp.atomic_max(out, bo.world[b], wp.length(kin.body_v[b]))
 
 
 def _wall_speed(w) -> float:
@@ -98,7 +100,7 @@ class SpeedGuard:
                 p = np.concatenate([q.reshape(-1, 3) for q in pts]) if any(len(q) for q in pts) else np.zeros((1, 3))
                 span = float(np.ptp(p @ gdir)) + 2.0 * (model.host["sphere_radius"].max() if model.n_spheres else 0.0)
             self.height[w] = span
-            sel = (bw == w) & state.active()
+            sel = bw == w  # waiting bodies too: they keep their given velocity until inserted
             self.v0[w] = float(v[sel].max()) if sel.any() else 0.0
         self.v_fall = np.sqrt(2.0 * g * self.height)
         self.limit = margin * (self.v_fall + self.v_walls + self.v0) + floor
@@ -108,7 +110,7 @@ class SpeedGuard:
         self.initial_overlap = None  # set by the caller: largest initial overlap / radius
 
     def world_max_speed(self, state) -> np.ndarray:
-        """Largest speed of an active body per world (m/s)."""
+        """Largest body speed per world (m/s); inactive bodies count with their last velocity."""
         m = self.model
         self._out.zero_()
         if m.n_bodies:
@@ -123,10 +125,11 @@ class SpeedGuard:
             return
         w = int(bad[0])
         v = np.linalg.norm(state.velocities(), axis=1)
-        v = np.where(state.active() & (self.model.host["body_world"] == w), v, -1.0)
+        v = np.where(self.model.host["body_world"] == w, v, -1.0)
         b = int(np.argmax(v))
+        how = "moves at" if state.active()[b] else "left the domain (or was removed) at"
         raise UnstableRunError(
-            f"unstable: body {b} of world {w} moves at {v[b]:.4g} m/s at step {state.step} (t = {state.time:.6g} s), "
+            f"unstable: body {b} of world {w} {how} {v[b]:.4g} m/s by step {state.step} (t = {state.time:.6g} s), "
             f"above the {self.limit[w]:.3g} m/s bound of what this scene can produce ({self.margin:g} x (free fall from "
             f"{self.height[w]:.3g} m: {self.v_fall[w]:.3g} m/s + wall speeds {self.v_walls[w]:.3g} m/s + initial speeds {self.v0[w]:.3g} m/s) + "
             f"1 m/s); likely cause: {self.likely_cause()}")

@@ -198,7 +198,7 @@ def test_ten_times_the_time_step_stops_as_unstable(device, tmp_path):
     out = tmp_path / "out"
     res = dem_run(scene, "--device", device, "--out", out, "--no-vtk")
     assert res.exit_code == 1, res.output
-    assert "unstable: body " in res.output and " of world 0 moves at " in res.output and " at step " in res.output
+    assert "unstable: body " in res.output and " of world 0 " in res.output and " m/s by step " in res.output
     assert "likely cause: the time step" in res.output and "above the stable 0.4 T_R" in res.output
     assert json.loads((out / "result.json").read_text())["status"] == "failed"
 
@@ -293,3 +293,26 @@ def test_on_a_terminal_the_bar_shows_and_run_log_still_gets_the_lines(device, tm
     assert not [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("t = ")]  # no plain lines
     lines = [ln for ln in (out / "run.log").read_text().splitlines() if "dem.progress: t = " in ln]
     assert len(lines) == 6 and "step 1000" in lines[-1]
+
+
+def test_sigterm_from_outside_stops_cleanly_with_exit_code_3(tmp_path):
+    """`dem run` in a child process, SIGTERM sent once its first progress line arrives
+    (step 200 of 5000): it ends at a chunk boundary with a snapshot, a partial result and
+    exit status 3."""
+    d = base_scene()
+    d["simulation"]["duration"] = 0.05
+    d["simulation"]["output_interval"] = 0.05
+    scene = write_scene(tmp_path, d)
+    out = tmp_path / "out"
+    p = subprocess.Popen([sys.executable, "-m", "dem", "run", str(scene), "--device", "cpu", "--out", str(out),
+                          "--no-vtk", "--progress-interval", "0"], cwd=REPO, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    first = p.stdout.readline()
+    assert first.startswith("t = "), first
+    p.send_signal(signal.SIGTERM)
+    rest, err = p.communicate(timeout=300)
+    assert p.returncode == 3, (rest, err)
+    result = json.loads((out / "result.json").read_text())
+    assert result["status"] == "partial" and result["stopped_by"] == "SIGTERM" and result["steps"] < 5000
+    assert list_snapshots(out / "snapshots.h5")[-1] == result["steps"]
+    assert "--resume" in rest
