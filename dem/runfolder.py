@@ -33,6 +33,24 @@ runner (``calibrate rig``) share it. A run goes through four pieces:
    (:meth:`RunFolder.write_result` with ``status="partial"``), and says how to continue
    (:func:`continue_hint`).
 
+API summary:
+
+- ``check(path, mode)`` -> (path, entries, marker); ``prepare(path, mode)`` -> RunFolder
+- ``RunFolder``: ``path``, ``mode``, ``resuming``, ``file(name)``,
+  ``open_log(total_time, loggers=("dem",), interval_s=5, description="run", terminal=None)``
+  -> Progress, ``record(level, message)`` (to ``run.log`` only), ``close_log()``,
+  ``write_provenance(scene_file, includes, options, argv)``, ``scene_unchanged(scene_file)``,
+  ``write_result(dict)``, ``read_result()``
+- ``Progress``: ``start(t)``, ``update(t, steps, figures)`` with ``figures()`` ->
+  (kinetic energy J, contacts per particle, bodies removed), ``close(t, steps, figures)``
+- ``StopControl(time_limit_s)``: a context manager; ``reason`` is None, "SIGINT", "SIGTERM"
+  or "time limit"
+- ``continue_hint(argv)``, ``package_version()``, ``git_revision()``, ``write_json(path, data)``
+
+A command-line runner should keep its stderr handler at its own level (``dem.cli.main``
+sets it after ``logging.basicConfig``), since ``open_log`` lowers the ``dem`` logger to
+INFO for ``run.log``.
+
 Examples
 --------
 >>> import tempfile
