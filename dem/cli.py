@@ -287,9 +287,11 @@ def info(output):
     res_path = output / RESULT_NAME
     if res_path.exists():
         res = json.loads(res_path.read_text())
-        line = f"result: {res.get('status', 'unknown')}"
-        if "steps" in res:
-            line += f", step {res['steps']} of {res.get('total_steps', '?')}, t = {res.get('time', float('nan')):.6g} s"
+        line = f"result: {res.get('status', 'written (no status field)')}"
+        if isinstance(res.get("steps"), int) and "total_steps" in res:
+            line += f", step {res['steps']} of {res['total_steps']}"
+        if isinstance(res.get("time"), (int, float)):
+            line += f", t = {res['time']:.6g} s"
         if res.get("stopped_by"):
             line += f", stopped by {res['stopped_by']}"
         if res.get("error"):
