@@ -10,7 +10,8 @@ writes a snapshot with restart data and ``result.json`` with ``status = "partial
 ``resume=True`` restores the last snapshot and ends with the same state as an
 uninterrupted run.
 
-``result.json`` holds: status ("complete", "partial" or "failed"), scene, device, dt,
+``result.json`` holds: status ("running" until the run ends, then "complete", "partial" or
+"failed"; a run killed outright stays "running" and resumes from its last snapshot), scene, device, dt,
 steps, time, duration, n_bodies, n_worlds, removed and removed_fraction per world,
 warnings, stopped_by, error, continue_with, wall_s, and the files written.
 """
@@ -178,6 +179,7 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
                 writer.write()
                 if contacts:
                     contact_files.append(_write_contacts(sim, folder))
+            folder.write_result(result("running"))  # what a killed run (kill -9, power cut) leaves behind
             progress.start(sim.state.time)
             targets = [s for s in steps if s > sim.state.step]
             for target in targets:

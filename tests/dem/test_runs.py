@@ -87,6 +87,7 @@ def test_sigint_mid_run_then_resume_gives_the_uninterrupted_final_state(device, 
 
     def interrupt(sim):
         chunks.append(sim.state.step)
+        assert json.loads((out / "result.json").read_text())["status"] == "running"  # what kill -9 would leave
         if len(chunks) == 2:
             os.kill(os.getpid(), signal.SIGINT)
 
