@@ -3,7 +3,8 @@
 One pipeline measures lab photos and rendered DEM screenshots alike:
 region of interest -> background replaced by pure green -> segmentation (material;
 pellet / sinter / background) -> top edge and robust line fit (angle of repose), or
-tiles (RSD of pellets and sinter, Lacey index).
+tiles (RSD of pellets and sinter, Lacey index) -> quality gates (``status`` "ok" or
+"suspect" with reasons).
 
 Conventions (they hold in every module):
 
@@ -25,10 +26,12 @@ Conventions (they hold in every module):
 
 from imaging.background import background_mask, replace_background
 from imaging.edge import AorResult, LineFit, angle_of_repose, fit_slope, top_edge
-from imaging.errors import ImageReadError, ImagingError, NoEdgeError, NoMaterialError, NoTilesError
+from imaging.errors import ImageReadError, ImagingError, NoEdgeError, NoMaterialError, NoMixtureError, NoTilesError
 from imaging.io import as_float, list_images, read_image, write_image
 from imaging.measure import measure_aor, measure_rsd, prepare, segment_image
 from imaging.mixing import RsdResult, lacey_index, mixing_indices, relative_std
+from imaging.reproduce import reproduce_command
+from imaging.resolution import WORKING_MAX_PIXELS, working_shape
 from imaging.roi import Roi, parse_roi
 from imaging.scale import mm_per_px_from_points
 from imaging.segment import BACKGROUND, PELLET, SINTER, segment_material, segment_mixture
@@ -37,9 +40,9 @@ from imaging.tiles import TileFractions, tile_fractions
 
 __all__ = [
     "AorResult", "BACKGROUND", "ImageReadError", "ImagingError", "LineFit", "NoEdgeError",
-    "NoMaterialError", "NoTilesError", "PELLET", "Roi", "RsdResult", "SINTER", "TileFractions",
+    "NoMaterialError", "NoMixtureError", "NoTilesError", "PELLET", "Roi", "RsdResult", "SINTER", "TileFractions",
     "angle_of_repose", "as_float", "background_mask", "fit_slope", "lacey_index", "list_images",
     "measure_aor", "measure_rsd", "mixing_indices", "mm_per_px_from_points", "parse_roi", "prepare",
-    "read_image", "relative_std", "replace_background", "segment_image", "segment_material",
+    "read_image", "relative_std", "reproduce_command", "WORKING_MAX_PIXELS", "working_shape", "replace_background", "segment_image", "segment_material",
     "segment_mixture", "summarize", "tile_fractions", "top_edge", "write_image",
 ]

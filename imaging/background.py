@@ -17,6 +17,11 @@ Methods (``method=``):
     [0, 1], after a light blur that suppresses sensor noise) and is not enclosed by
     material (a particle that matches the scene behind it is still material). This is the recommended
     method for lab photos: it makes no assumption about the colours of the scene.
+``"texture"``
+    For photos without plate or screen (a painted wall, a grey board, a gradient of
+    light, labels or tools on the wall): the material is the textured region that rests
+    on the ROI's bottom rows; texture and colour together, see :mod:`imaging.texture`.
+    The recommended method when no plate exists.
 ``"grabcut"``
     OpenCV's GrabCut for a cluttered background when no plate exists, seeded by the
     region of interest: its top 5% of rows are background and the middle half of its
@@ -24,11 +29,13 @@ Methods (``method=``):
     standing on the ROI's bottom edge, clear sky above); every other pixel starts as
     probably background and colour models plus a smoothness prior grow the material.
     It needs the material's colours to differ from the background's and is markedly
-    less reliable than a plate (see docs/imaging.md); use it only when no plate exists.
+    less reliable than a plate or ``"texture"`` (see docs/imaging.md). A uniform image
+    or one without texture on its floor (a white frame, an empty rig) is refused with
+    :class:`NoMaterialError` instead of being handed to GrabCut, which takes minutes on it.
 ``"auto"``
     ``"plate"`` if a plate is given; else ``"key"`` when at least 2% of the pixels are
     strongly green (screenshots and green screens), keyed on the median colour of those
-    pixels; else ``"grabcut"``.
+    pixels; else ``"texture"``.
 """
 
 from __future__ import annotations
@@ -40,12 +47,13 @@ import numpy as np
 from scipy import ndimage
 
 from imaging.io import as_float, to_uint8
+from imaging.texture import floor_material, floor_texture
 
 log = logging.getLogger(__name__)
 
 #: The replacement colour, 8-bit RGB.
 GREEN = (0, 255, 0)
-METHODS = ("auto", "exact", "key", "plate", "grabcut")
+METHODS = ("auto", "exact", "key", "plate", "texture", "grabcut")
 #: Default tolerances per method (chromaticity distance for "key", RGB distance for "plate").
 DEFAULT_TOLERANCE = {"key": 0.25, "plate": 0.12}
 _GRABCUT_MAX_SIDE = 900
@@ -62,8 +70,8 @@ def choose_method(image, *, plate=None):
     rgb = as_float(image)
     if np.mean(_green_dominance(rgb) > 0.4) >= 0.02:
         return "key"
-    log.warning("no plate and no green background: falling back to GrabCut, unreliable on cluttered scenes")
-    return "grabcut"
+    log.debug("no plate and no green background: the textured material on the floor")
+    return "texture"
 
 
 def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None, grabcut_iterations=5):
@@ -73,7 +81,7 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
     ----------
     image : ndarray, shape (H, W, 3)
         RGB image (uint8, uint16 or float in [0, 1]).
-    method : {"auto", "exact", "key", "plate", "grabcut"}
+    method : {"auto", "exact", "key", "plate", "texture", "grabcut"}
         See the module docstring.
     key_colour : (int, int, int)
         8-bit RGB colour of the screen for ``"key"``; pure green by default.
@@ -88,6 +96,12 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
     Returns
     -------
     ndarray of bool, shape (H, W)
+
+    Raises
+    ------
+    NoMaterialError
+        ``"texture"`` or ``"grabcut"`` on an image without textured material on its floor
+        or without any colour variation.
 
     Examples
     --------
@@ -113,6 +127,8 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
         if plate is None:
             raise ValueError("background method 'plate' needs a plate image (plate=...)")
         return _plate(rgb, plate, DEFAULT_TOLERANCE["plate"] if tolerance is None else tolerance)
+    if method == "texture":
+        return ~floor_material(rgb)
     return _grabcut(image, grabcut_iterations)
 
 
@@ -168,6 +184,9 @@ def _plate(rgb, plate, tolerance):
 
 
 def _grabcut(image, iterations):
+    # GrabCut runs for minutes on a frame without structure (a white frame: its graph has
+    # no contrast to cut along); such a frame holds no material, so it is refused first
+    floor_texture(image)
     bgr = cv2.cvtColor(to_uint8(image), cv2.COLOR_RGB2BGR)
     height, width = bgr.shape[:2]
     factor = min(1.0, _GRABCUT_MAX_SIDE / max(height, width))

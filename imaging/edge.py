@@ -63,6 +63,12 @@ class AorResult:
     ``aor_deg`` is the ledge slope, or the mean of a heap's two flanks, whose angles are
     ``aor_left_deg`` and ``aor_right_deg`` (NaN for a ledge). ``fits`` holds the
     :class:`LineFit` of each slope; ``edge_x``/``edge_y`` the edge points (pixels).
+
+    ``status`` is ``"ok"`` or ``"suspect"`` (then ``reasons`` says why; see
+    :mod:`imaging.quality`). :func:`imaging.measure_aor` records how it measured:
+    ``roi``, ``mm_per_px``, ``background`` (the mode asked for), ``background_method``
+    (what it resolved to), ``working_scale`` (see :mod:`imaging.resolution`) and
+    ``outline``, the material mask's outline as (N, 2) arrays of (x, y) full-image pixels.
     """
 
     kind: str
@@ -75,6 +81,14 @@ class AorResult:
     edge_x: np.ndarray = field(repr=False)
     edge_y: np.ndarray = field(repr=False)
     apex_x: float | None = None
+    status: str = "ok"
+    reasons: tuple[str, ...] = ()
+    roi: object = None
+    mm_per_px: float | None = None
+    background: str | None = None
+    background_method: str | None = None
+    working_scale: float = 1.0
+    outline: tuple = field(default=(), repr=False)
 
     def shifted(self, dx, dy):
         """The result in a frame moved by (-dx, -dy), e.g. from ROI to full-image pixels."""
@@ -84,7 +98,22 @@ class AorResult:
             edge_x=self.edge_x + dx,
             edge_y=self.edge_y + dy,
             apex_x=None if self.apex_x is None else self.apex_x + dx,
+            outline=tuple(c + (dx, dy) for c in self.outline),
         )
+
+    def settings(self):
+        """How it was measured, JSON-able (for a rig's ``result.json``)."""
+        return {"kind": self.kind, "roi": None if self.roi is None else self.roi.as_text(), "band": list(self.band),
+                "mm_per_px": self.mm_per_px, "background": self.background,
+                "background_method": self.background_method, "working_scale": self.working_scale,
+                "status": self.status, "reasons": list(self.reasons)}
+
+    def reproduce_command(self, path):
+        """The ``imaging aor`` line that measures the image saved at ``path`` the same way."""
+        from imaging.reproduce import reproduce_command
+
+        return reproduce_command(self.kind, path, roi=self.roi, mm_per_px=self.mm_per_px,
+                                 background=self.background or "auto", band=self.band)
 
 
 def top_edge(mask):

@@ -34,3 +34,9 @@ class NoTilesError(ImagingError):
     """No tile passed the occupancy threshold, so no mixing index exists."""
 
     status = "no_tiles"
+
+
+class NoMixtureError(ImagingError):
+    """The material does not hold two distinguishable components (pellets and sinter)."""
+
+    status = "no_mixture"

@@ -1,22 +1,70 @@
-"""The whole measurement of one image in memory: ROI -> background -> segmentation -> KPI.
+"""The whole measurement of one image in memory: ROI -> background -> segmentation -> KPI -> quality gates.
 
 These are the functions ``calibrate/`` calls on rendered screenshots and the CLI calls on
 photos; nothing here knows where an image came from. Results are in full-image pixel
-coordinates (the ROI offset is added back).
+coordinates (the ROI offset is added back) and carry their status (``"ok"`` or
+``"suspect"`` with reasons, see :mod:`imaging.quality`) and the settings they were
+measured with. Photos are segmented at the working resolution of
+:mod:`imaging.resolution`; rendered screenshots (``background="exact"``) at full size.
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
+
+import cv2
 import numpy as np
 
-from imaging.background import GREEN, replace_background
+from imaging.background import GREEN, METHODS, choose_method, replace_background
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose
-from imaging.errors import NoMaterialError
+from imaging.errors import NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, mixing_indices
+from imaging.quality import aor_reasons, is_grayscale, material_reasons
+from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
-from imaging.segment import segment_material, segment_mixture
+from imaging.segment import BACKGROUND, PELLET, SINTER, luma, segment_material, segment_mixture
 from imaging.tiles import DEFAULT_MIN_OCCUPANCY, DEFAULT_TILE_MM, tile_fractions
+
+#: Pellets and sinter must differ by this much in mean luma to count as two components.
+MIN_MIXTURE_CONTRAST = 0.15
+#: ... and the smaller of them must hold at least this share of the material.
+MIN_COMPONENT_SHARE = 0.005
+
+
+class _Segmented:
+    """The ROI of one image segmented at the working resolution."""
+
+    def __init__(self, image, *, roi, background, plate, key_colour, tolerance, threshold, min_size):
+        if background not in METHODS:
+            raise ValueError(f"unknown background method {background!r}; allowed: {', '.join(METHODS)}")
+        self.part = crop(np.asarray(image), roi)
+        self.shape = self.part.shape[:2]
+        plate_part = None if plate is None else crop(np.asarray(plate), roi)
+        if plate_part is not None and plate_part.shape != self.part.shape:
+            raise ValueError(f"plate shape {np.shape(plate)} differs from image shape {np.shape(image)}")
+        shape = self.shape if background == "exact" else working_shape(self.shape)
+        self.work = reduce(self.part, shape)
+        work_plate = None if plate_part is None else reduce(plate_part, shape)
+        self.scale = shape[1] / self.shape[1]
+        self.method = choose_method(self.work, plate=work_plate) if background == "auto" else background
+        self.green = replace_background(self.work, method=background, plate=work_plate, key_colour=key_colour,
+                                        tolerance=tolerance)
+        self.material = material_of(self.green, threshold=threshold, min_size=round(min_size * self.scale**2))
+
+    def full(self, mask):
+        """A working-resolution mask at the ROI's full size."""
+        return enlarge_mask(mask, self.shape)
+
+    def full_labels(self, labels):
+        if labels.shape == self.shape:
+            return labels
+        return cv2.resize(labels, (self.shape[1], self.shape[0]), interpolation=cv2.INTER_NEAREST)
+
+    def outline(self):
+        """The material mask's outer outline, (N, 2) arrays of (x, y) ROI pixels."""
+        contours, _ = cv2.findContours(self.material.astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        return tuple(c.reshape(-1, 2).astype(float) / self.scale for c in contours)
 
 
 def prepare(image, *, roi=None, background="auto", plate=None, key_colour=GREEN, tolerance=None):
@@ -28,7 +76,8 @@ def prepare(image, *, roi=None, background="auto", plate=None, key_colour=GREEN,
     roi : Roi, optional
     background, plate, key_colour, tolerance
         See :func:`imaging.background.background_mask`; ``plate`` is the full-size plate
-        (it is cropped with the image).
+        (it is cropped with the image). Photos are segmented at the working resolution
+        and the mask brought back to full size (see :mod:`imaging.resolution`).
 
     Returns
     -------
@@ -36,10 +85,14 @@ def prepare(image, *, roi=None, background="auto", plate=None, key_colour=GREEN,
         The cropped image with green background, same dtype as ``image``.
     """
     image = np.asarray(image)
-    return replace_background(
-        crop(image, roi), method=background, plate=None if plate is None else crop(np.asarray(plate), roi),
-        key_colour=key_colour, tolerance=tolerance,
-    )
+    if background == "exact":
+        return replace_background(crop(image, roi), method="exact")
+    seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
+                     tolerance=tolerance, threshold=None, min_size=0)
+    out = seg.part.copy()
+    top = {np.dtype(np.uint8): 255, np.dtype(np.uint16): 65535}.get(out.dtype, 1.0)
+    out[~seg.full(seg.material)] = (0, top, 0)
+    return out
 
 
 def material_of(green, *, threshold=None, min_size=64):
@@ -54,8 +107,12 @@ def material_of(green, *, threshold=None, min_size=64):
     return mask
 
 
+def _status(reasons):
+    return ("suspect" if reasons else "ok"), tuple(reasons)
+
+
 def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background="auto", plate=None,
-                key_colour=GREEN, tolerance=None, threshold=None, min_size=64):
+                key_colour=GREEN, tolerance=None, threshold=None, min_size=64, mm_per_px=None):
     """Angle of repose of one image.
 
     Parameters
@@ -65,7 +122,8 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     kind : {"ledge", "heap"}
         One slope, or a heap with two flanks.
     roi : Roi, optional
-        Region measured; default the whole image.
+        Region measured; default the whole image. The material must stand on its bottom
+        rows for ``background="texture"`` (the default for photos without plate or screen).
     band : (float, float)
         Fit band, fractions of the slope height from toe (0) to crest (1).
     background, plate, key_colour, tolerance
@@ -74,11 +132,20 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
         Material threshold override, see :func:`segment_material`.
     min_size : int
         Clean-up size (px) of specks and holes.
+    mm_per_px : float, optional
+        Pixel scale; not needed for an angle, recorded in the result (and in its
+        :meth:`~imaging.AorResult.reproduce_command`).
 
     Returns
     -------
     AorResult
-        In full-image pixel coordinates.
+        In full-image pixel coordinates; ``status`` ``"ok"`` or ``"suspect"`` (see
+        :mod:`imaging.quality`), and the settings used.
+
+    Raises
+    ------
+    NoMaterialError, NoEdgeError
+        No material in the ROI, or no slope to fit.
 
     Examples
     --------
@@ -86,12 +153,32 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     >>> from imaging.synthetic import slope_image
     >>> sample = slope_image(angle_deg=35.0, seed=1)
     >>> res = measure_aor(sample.image, kind="ledge", background="exact")
-    >>> abs(res.aor_deg - 35.0) < 0.5
-    True
+    >>> abs(res.aor_deg - 35.0) < 0.5, res.status
+    (True, 'ok')
     """
-    green = prepare(image, roi=roi, background=background, plate=plate, key_colour=key_colour, tolerance=tolerance)
-    result: AorResult = angle_of_repose(material_of(green, threshold=threshold, min_size=min_size), kind=kind, band=band)
+    scale = None if mm_per_px is None else check_mm_per_px(mm_per_px)
+    seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
+                     tolerance=tolerance, threshold=threshold, min_size=min_size)
+    material = seg.full(seg.material)
+    result: AorResult = angle_of_repose(material, kind=kind, band=band)
+    status, reasons = _status(aor_reasons(result, material))
+    result = replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, background=background,
+                     background_method=seg.method, working_scale=seg.scale, outline=seg.outline())
     return result if roi is None else result.shifted(roi.x0, roi.y0)
+
+
+def _labels(seg, threshold):
+    labels = segment_mixture(seg.green, material=seg.material, threshold=threshold)
+    pellet, sinter = np.count_nonzero(labels == PELLET), np.count_nonzero(labels == SINTER)
+    share = min(pellet, sinter) / max(1, pellet + sinter)
+    y = luma(seg.green)
+    contrast = float(y[labels == PELLET].mean() - y[labels == SINTER].mean()) if min(pellet, sinter) else 0.0
+    if share < MIN_COMPONENT_SHARE or contrast < MIN_MIXTURE_CONTRAST:
+        raise NoMixtureError(
+            f"the material does not hold two distinguishable components (smaller share {share:.3f}, "
+            f"luma contrast {contrast:.3f}; need >= {MIN_COMPONENT_SHARE:g} and >= {MIN_MIXTURE_CONTRAST:g})"
+        )
+    return labels
 
 
 def segment_image(image, *, roi=None, background="auto", plate=None, key_colour=GREEN, tolerance=None,
@@ -100,11 +187,12 @@ def segment_image(image, *, roi=None, background="auto", plate=None, key_colour=
 
     Arguments as for :func:`measure_aor`; ``threshold`` is the pellet/sinter luma threshold
     and ``material_threshold`` the material one. Specks are kept by default (``min_size=0``)
-    so that a rendered screenshot is labelled exactly.
+    so that a rendered screenshot is labelled exactly. Dark gaps between particles are
+    background (see :func:`imaging.segment.segment_mixture`).
     """
-    green = prepare(image, roi=roi, background=background, plate=plate, key_colour=key_colour, tolerance=tolerance)
-    material = material_of(green, threshold=material_threshold, min_size=min_size)
-    return segment_mixture(green, material=material, threshold=threshold)
+    seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
+                     tolerance=tolerance, threshold=material_threshold, min_size=min_size)
+    return seg.full_labels(segment_mixture(seg.green, material=seg.material, threshold=threshold))
 
 
 def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_mm=(0.0, 0.0),
@@ -131,7 +219,13 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     Returns
     -------
     RsdResult
-        Tile edges in full-image pixels.
+        Tile edges in full-image pixels; ``status`` ``"ok"`` or ``"suspect"`` (material
+        filling the ROI or nearly absent, a grayscale image), and the settings used.
+
+    Raises
+    ------
+    NoMaterialError, NoMixtureError, NoTilesError
+        No material; not two distinguishable components; no tile kept.
 
     Examples
     --------
@@ -139,16 +233,23 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     >>> from imaging.synthetic import mixture_image
     >>> sample = mixture_image(seed=2)
     >>> res = measure_rsd(sample.image, mm_per_px=sample.truth["mm_per_px"], background="exact")
-    >>> abs(res.rsd_pellet - sample.truth["rsd_pellet"]) < 1e-9
-    True
+    >>> abs(res.rsd_pellet - sample.truth["rsd_pellet"]) < 1e-9, res.status
+    (True, 'ok')
     """
     scale = check_mm_per_px(mm_per_px)
-    labels = segment_image(
-        image, roi=roi, background=background, plate=plate, key_colour=key_colour, tolerance=tolerance,
-        threshold=threshold, material_threshold=material_threshold, min_size=min_size,
-    )
+    seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
+                     tolerance=tolerance, threshold=material_threshold, min_size=min_size)
+    labels = seg.full_labels(_labels(seg, threshold))
     x0, y0 = (0, 0) if roi is None else (roi.x0, roi.y0)
     origin = (origin_mm[0] - x0 * scale, origin_mm[1] - y0 * scale)
     tiles = tile_fractions(labels, mm_per_px=scale, tile_mm=tile_mm, origin_mm=origin, min_occupancy=min_occupancy)
     result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile)
-    return result
+    reasons = material_reasons(labels != BACKGROUND)
+    if is_grayscale(seg.work):
+        reasons.append("grayscale image: pellets, sinter and background are told apart by colour as well as "
+                       "brightness; measure a colour image")
+    status, reasons = _status(reasons)
+    outline = tuple(c + (x0, y0) for c in seg.outline())
+    return replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, tile_mm=float(tile_mm),
+                   origin_mm=(float(origin_mm[0]), float(origin_mm[1])), background=background,
+                   background_method=seg.method, working_scale=seg.scale, outline=outline)

@@ -65,7 +65,13 @@ def lacey_index(fractions, *, mean_fraction=None, ddof=DEFAULT_DDOF, particles_p
 
 @dataclass(frozen=True)
 class RsdResult:
-    """Segregation indices of one image over its kept tiles."""
+    """Segregation indices of one image over its kept tiles.
+
+    ``status`` is ``"ok"`` or ``"suspect"`` (``reasons`` says why). :func:`imaging.measure_rsd`
+    records how it measured: ``roi``, ``mm_per_px``, ``tile_mm``, ``origin_mm``,
+    ``background`` (asked for), ``background_method`` (resolved), ``working_scale`` and
+    the material ``outline`` (see :class:`imaging.AorResult`).
+    """
 
     rsd_pellet: float
     rsd_sinter: float
@@ -74,6 +80,32 @@ class RsdResult:
     tiles_dropped: int
     ddof: int
     tiles: TileFractions = field(repr=False)
+    status: str = "ok"
+    reasons: tuple[str, ...] = ()
+    roi: object = None
+    mm_per_px: float | None = None
+    tile_mm: float | None = None
+    origin_mm: tuple[float, float] | None = None
+    background: str | None = None
+    background_method: str | None = None
+    working_scale: float = 1.0
+    outline: tuple = field(default=(), repr=False)
+
+    def settings(self):
+        """How it was measured, JSON-able (for a rig's ``result.json``)."""
+        return {"roi": None if self.roi is None else self.roi.as_text(), "mm_per_px": self.mm_per_px,
+                "tile_mm": self.tile_mm, "origin_mm": None if self.origin_mm is None else list(self.origin_mm),
+                "min_occupancy": self.tiles.min_occupancy, "ddof": self.ddof, "background": self.background,
+                "background_method": self.background_method, "working_scale": self.working_scale,
+                "status": self.status, "reasons": list(self.reasons)}
+
+    def reproduce_command(self, path):
+        """The ``imaging rsd`` line that measures the image saved at ``path`` the same way."""
+        from imaging.reproduce import reproduce_command
+
+        return reproduce_command("rsd", path, roi=self.roi, mm_per_px=self.mm_per_px,
+                                 background=self.background or "auto", tile_mm=self.tile_mm,
+                                 origin_mm=self.origin_mm, min_occupancy=self.tiles.min_occupancy, ddof=self.ddof)
 
 
 def mixing_indices(tiles, *, ddof=DEFAULT_DDOF, particles_per_tile=None):

@@ -36,6 +36,7 @@ class Sample:
     truth: dict
     plate: np.ndarray | None = field(default=None, repr=False)
     shade: np.ndarray | None = field(default=None, repr=False)
+    gaps: np.ndarray | None = field(default=None, repr=False)
 
 
 def _surface(vertices):
@@ -87,13 +88,14 @@ def _discs(shape, surface, vertices, rng, label_of, mm_per_px):
 
 
 def _draw(shape, surface, vertices, rng, label_of, mm_per_px, texture):
-    """Label raster and shading (1 at disc centres, darker at rims) of the region below ``surface``."""
+    """Label raster, shading (1 at disc centres, darker at rims) and the enclosed gaps between
+    discs of the region below ``surface``."""
     height, width = shape
     if not texture:
         yy, xx = np.mgrid[:height, :width] + 0.5
         region = yy > surface(xx)
         labels = np.where(region, label_of(xx.ravel(), yy.ravel(), rng).reshape(shape), 0).astype(np.uint8)
-        return labels, np.ones(shape, np.float32)
+        return labels, np.ones(shape, np.float32), np.zeros(shape, bool)
     labels = np.zeros(shape, np.uint8)
     shade = np.ones(shape, np.float32)
     for cx, cy, r, lab in zip(*_discs(shape, surface, vertices, rng, label_of, mm_per_px)):
@@ -113,7 +115,7 @@ def _draw(shape, surface, vertices, rng, label_of, mm_per_px, texture):
         _, (ii, jj) = ndimage.distance_transform_edt(~material, return_indices=True)
         labels[holes] = labels[ii[holes], jj[holes]]
         shade[holes] = shade[ii[holes], jj[holes]]
-    return labels, shade
+    return labels, shade, holes
 
 
 def _label_function(material, pellet_probability=None):
@@ -159,12 +161,12 @@ def slope_image(*, angle_deg, shape=(400, 600), descends="right", material="pell
     vertices = [(-_BIG, y_crest), (x_crest, y_crest), (x_crest + run, y_crest + run * t), (_BIG, y_crest + run * t)]
     surface, vertices = _surface(vertices)
     rng = np.random.default_rng(seed)
-    labels, shade = _draw(shape, surface, vertices, rng, _label_function(material), mm_per_px, texture)
+    labels, shade, gaps = _draw(shape, surface, vertices, rng, _label_function(material), mm_per_px, texture)
     if descends == "left":
-        labels, shade = labels[:, ::-1].copy(), shade[:, ::-1].copy()
+        labels, shade, gaps = labels[:, ::-1].copy(), shade[:, ::-1].copy(), gaps[:, ::-1].copy()
     truth = {"kind": "ledge", "aor_deg": float(angle_deg), "descends": descends, "material": material,
              "mm_per_px": float(mm_per_px), "texture": bool(texture), "seed": int(seed)}
-    return Sample(render(labels), labels, truth, shade=shade)
+    return Sample(render(labels), labels, truth, shade=shade, gaps=gaps)
 
 
 def heap_image(*, left_deg, right_deg, shape=(400, 800), apex_x=None, material="pellet", texture=True,
@@ -193,11 +195,11 @@ def heap_image(*, left_deg, right_deg, shape=(400, 800), apex_x=None, material="
     surface, vertices = _surface(vertices)
     rng = np.random.default_rng(seed)
     label_of = _label_function(material, pellet_probability)
-    labels, shade = _draw(shape, surface, vertices, rng, label_of, mm_per_px, texture)
+    labels, shade, gaps = _draw(shape, surface, vertices, rng, label_of, mm_per_px, texture)
     truth = {"kind": "heap", "aor_left_deg": float(left_deg), "aor_right_deg": float(right_deg),
              "aor_deg": 0.5 * (left_deg + right_deg), "apex_px": [xa, ya], "material": material,
              "mm_per_px": float(mm_per_px), "texture": bool(texture), "seed": int(seed)}
-    return Sample(render(labels), labels, truth, shade=shade)
+    return Sample(render(labels), labels, truth, shade=shade, gaps=gaps)
 
 
 def tile_truth(labels, *, tile_px, min_occupancy=0.2):
@@ -290,15 +292,82 @@ def _clutter(shape, rng):
     return img.astype(np.float32) / 255.0
 
 
+#: Scenes of :func:`photo_like`: a cluttered background, a green screen, a smooth painted
+#: wall, a grey board, and a wall with a strong gradient of light across it.
+SCENES = ("clutter", "green", "wall", "board", "gradient")
+#: Where :func:`photo_like` puts background objects: above the crest, beside it (over the
+#: upper slope) and over the toe.
+OBJECT_PLACES = ("crest", "beside", "toe")
+GAP_RGB = (10, 9, 8)
+
+
+def _smooth_scene(kind, shape):
+    height, width = shape
+    yy, xx = np.mgrid[:height, :width].astype(np.float32)
+    scene = np.empty(shape + (3,), np.float32)
+    if kind == "green":
+        scene[:] = (0.15, 0.75, 0.25)
+    elif kind == "wall":
+        scene[:] = (0.80, 0.76, 0.68)  # an off-white painted wall
+    elif kind == "board":
+        scene[:] = (0.52, 0.53, 0.55)  # a grey board
+    else:  # a blue-grey wall lit from the top left: 0.95 down to 0.45 of its colour
+        fall = 0.95 - 0.5 * (0.6 * xx / width + 0.4 * yy / height)
+        scene[:] = np.array((0.62, 0.70, 0.80), np.float32) * fall[..., None]
+    return scene
+
+
+def _surface_of(labels):
+    """Row of the first material pixel of every column (the image height where there is none)."""
+    material = labels > 0
+    return np.where(material.any(axis=0), material.argmax(axis=0), labels.shape[0])
+
+
+def _objects(scene, labels, places, rng, clearance=10):
+    """Draw a label (paper with lines of print), a strip of tape and a dark tool above the
+    material at each place, at least ``clearance`` px clear of its surface."""
+    height, width = labels.shape
+    top = _surface_of(labels)
+    columns = np.flatnonzero(top < height)
+    crest = int(np.median(columns[top[columns] <= top[columns].min() + 2]))
+    toe = int(np.median(columns[top[columns] >= np.percentile(top[columns], 95)]))
+    at = {"crest": crest, "beside": int(crest + 0.3 * (toe - crest)), "toe": toe}
+    kinds = ("label", "tape", "tool")
+    for k, place in enumerate(places):
+        if place not in OBJECT_PLACES:
+            raise ValueError(f"unknown object place {place!r}; allowed: {', '.join(OBJECT_PLACES)}")
+        w = int(0.14 * width)
+        x0 = int(np.clip(at[place] - w // 2, 2, width - w - 2))
+        bottom = int(top[x0 : x0 + w].min()) - clearance
+        h = min(int(0.12 * height), bottom - 4)
+        if h < 8:
+            continue
+        y0 = bottom - h
+        kind = kinds[k % 3]
+        if kind == "label":
+            scene[y0:bottom, x0 : x0 + w] = (0.96, 0.95, 0.90)
+            for line in range(y0 + 4, bottom - 3, 6):
+                length = int(rng.uniform(0.4, 0.9) * (w - 8))
+                scene[line : line + 2, x0 + 4 : x0 + 4 + length] = (0.1, 0.1, 0.15)
+        elif kind == "tape":
+            scene[y0 + h // 3 : y0 + 2 * h // 3, x0 : x0 + w] = (0.95, 0.80, 0.10)
+        else:
+            scene[y0 + h // 2 - 2 : y0 + h // 2 + 3, x0 : x0 + w] = (0.30, 0.30, 0.32)
+            scene[y0 : bottom, x0 : x0 + w // 5] = (0.20, 0.12, 0.10)
+    return scene
+
+
 def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=1.0, jpeg_quality=80, seed=0,
-               scene_seed=None):
+               scene_seed=None, objects=(), vignette=0.0, side_light=0.0, gaps=False):
     """Turn a generated sample into a photo, with its background plate.
 
     Parameters
     ----------
     sample : Sample
-    background : {"clutter", "green"}
-        A cluttered non-green scene, or an unevenly lit green screen.
+    background : {"clutter", "green", "wall", "board", "gradient"}
+        A cluttered non-green scene, an unevenly lit green screen, a smooth off-white
+        painted wall, a grey board, or a blue-grey wall with a gradient of light (0.95 to
+        0.45 of its colour) across it.
     lighting : float
         Amplitude of the multiplicative lighting ramp (0.25: 0.75 to 1.25).
     noise : float
@@ -312,30 +381,51 @@ def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=
     scene_seed : int, optional
         Seed of the clutter; default ``seed``. Replicates photographed in one rig share it
         (and so share one plate).
+    objects : sequence of {"crest", "beside", "toe"}
+        Background objects (a printed label, tape, a tool, in turn) above the material
+        at these places (see :data:`OBJECT_PLACES`), clear of its surface.
+    vignette : float
+        Vignetting: brightness falls by this fraction at the image corners.
+    side_light : float
+        A pile lit from one side: brightness falls linearly by this fraction from the
+        left edge to the right edge (on top of ``lighting``).
+    gaps : bool
+        Draw the enclosed gaps between particles as dark shadows; they are then
+        background in the truth (``labels`` 0, tile truth recounted), the rule of
+        :mod:`imaging.segment`.
 
     Returns
     -------
     Sample
-        Same labels and truth (with the photo settings added), photo as ``image`` and the
-        empty scene, photographed the same way with fresh noise, as ``plate``.
+        Same labels and truth (with the photo settings added; with ``gaps`` the gaps
+        are background), photo as ``image`` and the empty scene, photographed the same
+        way with fresh noise, as ``plate``.
     """
-    if background not in ("clutter", "green"):
-        raise ValueError(f"background must be 'clutter' or 'green', got {background!r}")
+    if background not in SCENES:
+        raise ValueError(f"background must be one of {', '.join(SCENES)}; got {background!r}")
     rng = np.random.default_rng(seed)
     shape = sample.labels.shape
-    if background == "clutter":
-        scene = _clutter(shape, np.random.default_rng(seed if scene_seed is None else scene_seed))
-    else:
-        scene = np.empty(shape + (3,), np.float32)
-        scene[:] = (0.15, 0.75, 0.25)
+    scene_rng = np.random.default_rng(seed if scene_seed is None else scene_seed)
+    scene = _clutter(shape, scene_rng) if background == "clutter" else _smooth_scene(background, shape)
+    if objects:
+        scene = _objects(scene, sample.labels, tuple(objects), scene_rng)
     colours = np.array([(0, 0, 0), PELLET_RGB, SINTER_RGB], np.float32) / 255.0
     shade = np.ones(shape, np.float32) if sample.shade is None else sample.shade
-    material = sample.labels > 0
+    labels = sample.labels.copy()
+    material = labels > 0
     photo = scene.copy()
-    photo[material] = colours[sample.labels[material]] * 0.95 * shade[material, None]
+    photo[material] = colours[labels[material]] * 0.95 * shade[material, None]
+    truth = dict(sample.truth)
+    if gaps and sample.gaps is not None:
+        photo[sample.gaps] = np.array(GAP_RGB, np.float32) / 255.0
+        labels[sample.gaps] = 0
+        if "tile_px" in truth:
+            truth.update(tile_truth(labels, tile_px=truth["tile_px"], min_occupancy=truth["min_occupancy"]))
     yy, xx = np.mgrid[: shape[0], : shape[1]]
     ramp = (xx / shape[1] + yy / shape[0]) - 1.0
-    light = (1.0 + lighting * ramp).astype(np.float32)[..., None]
+    light = 1.0 + lighting * ramp - side_light * xx / shape[1]
+    r2 = ((xx - 0.5 * shape[1]) / (0.5 * shape[1])) ** 2 + ((yy - 0.5 * shape[0]) / (0.5 * shape[0])) ** 2
+    light = (light * (1.0 - 0.5 * vignette * r2)).astype(np.float32)[..., None]
 
     def shoot(img):
         img = img * light
@@ -349,10 +439,11 @@ def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=
             out = cv2.cvtColor(cv2.imdecode(buf, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB)
         return out
 
-    truth = dict(sample.truth, photo={"background": background, "lighting": lighting, "noise": noise,
-                                      "blur": blur, "jpeg_quality": jpeg_quality, "seed": int(seed),
-                                      "scene_seed": int(seed if scene_seed is None else scene_seed)})
-    return replace(sample, image=shoot(photo), plate=shoot(scene), truth=truth)
+    truth["photo"] = {"background": background, "lighting": lighting, "noise": noise, "blur": blur,
+                      "jpeg_quality": jpeg_quality, "seed": int(seed),
+                      "scene_seed": int(seed if scene_seed is None else scene_seed), "objects": list(objects),
+                      "vignette": vignette, "side_light": side_light, "gaps": bool(gaps)}
+    return replace(sample, image=shoot(photo), plate=shoot(scene), labels=labels, truth=truth)
 
 
 def write_samples(folder):

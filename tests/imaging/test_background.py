@@ -38,13 +38,13 @@ def test_plate_separates_a_cluttered_background(slope):
     assert error < 0.01
 
 
-def test_auto_picks_plate_key_or_grabcut(slope):
+def test_auto_picks_plate_key_or_texture(slope):
     from imaging.background import choose_method
 
     photo = photo_like(slope, background="clutter", seed=3)
     assert choose_method(photo.image, plate=photo.plate) == "plate"
     assert choose_method(slope.image) == "key"
-    assert choose_method(photo.image) == "grabcut"
+    assert choose_method(photo.image) == "texture"
 
 
 def test_grabcut_finds_most_of_a_heap_without_plate():

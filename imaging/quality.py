@@ -1,0 +1,147 @@
+"""Quality gates: the checks that turn a measurement that cannot be trusted into ``"suspect"``.
+
+A measurement is ``"ok"`` only when none of these fire; otherwise its status is
+``"suspect"`` and its reasons say which did. The thresholds are deliberately loose: a
+clean screenshot or photo of a real pile passes them by a wide margin, and what they
+catch (the image's top or a label taken for the material, one flank of 5 degrees) fails
+them by a wide margin.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from imaging.io import as_float
+
+#: Material must cover between these fractions of the ROI.
+MATERIAL_FRACTION = (0.02, 0.97)
+#: Largest share of edge columns that may lie on the ROI's top row.
+MAX_TOP_BORDER_SHARE = 0.02
+#: Smallest share of the band's height that the inliers of a fit must span.
+MIN_BAND_COVERAGE = 0.6
+#: Smallest share of the columns of a fit's x range that must hold an inlier.
+MIN_COLUMN_COVERAGE = 0.4
+#: A slope below this many pixels of height cannot be fitted reliably.
+MIN_RISE_PX = 10.0
+#: Heap flanks disagree wildly when the steeper is more than this times the shallower.
+MAX_FLANK_RATIO = 2.0
+#: End thirds of a ledge's band whose slopes differ in sign by more than this (deg) each.
+SIGN_CHANGE_DEG = 3.0
+
+
+def material_reasons(material):
+    """Reasons (list of str) why a material mask of the ROI is implausible.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import material_reasons
+    >>> material_reasons(np.ones((10, 10), bool))
+    ['material fills 100% of the ROI (allowed 2-97%): the background was not found or the ROI lies inside the material']
+    """
+    fraction = float(np.mean(material))
+    lo, hi = MATERIAL_FRACTION
+    if fraction > hi:
+        return [f"material fills {100 * fraction:.0f}% of the ROI (allowed {100 * lo:.0f}-{100 * hi:.0f}%): "
+                "the background was not found or the ROI lies inside the material"]
+    if fraction < lo:
+        return [f"material covers only {100 * fraction:.1f}% of the ROI (allowed {100 * lo:.0f}-{100 * hi:.0f}%)"]
+    return []
+
+
+def _fit_reasons(fit, edge_x, edge_y, name):
+    reasons = []
+    lo_y, hi_y = fit.band_y_px
+    if hi_y - lo_y < MIN_RISE_PX * (fit.band[1] - fit.band[0]):
+        reasons.append(f"{name}: the slope is only {(hi_y - lo_y) / (fit.band[1] - fit.band[0]):.0f} px high "
+                       f"(need {MIN_RISE_PX:g})")
+        return reasons
+    x0, x1 = fit.x_range
+    inside = (edge_x >= x0) & (edge_x <= x1) & (edge_y >= lo_y) & (edge_y <= hi_y)
+    y_line = fit.intercept + fit.slope * edge_x
+    near = inside & (np.abs(edge_y - y_line) <= max(3.0, 3 * fit.residual_px))
+    if near.any():
+        covered = (edge_y[near].max() - edge_y[near].min()) / (hi_y - lo_y)
+        if covered < MIN_BAND_COVERAGE:
+            reasons.append(f"{name}: the edge points on the line cover {100 * covered:.0f}% of the band's height "
+                           f"(need {100 * MIN_BAND_COVERAGE:.0f}%)")
+    columns = max(1.0, x1 - x0 + 1)
+    if np.count_nonzero(near) < MIN_COLUMN_COVERAGE * columns:
+        reasons.append(f"{name}: only {100 * np.count_nonzero(near) / columns:.0f}% of the band's columns lie on "
+                       f"the fitted line (need {100 * MIN_COLUMN_COVERAGE:.0f}%)")
+    return reasons
+
+
+def _sign_change(fit, edge_x, edge_y):
+    lo_y, hi_y = fit.band_y_px
+    inside = (edge_y >= lo_y) & (edge_y <= hi_y)
+    x, y = edge_x[inside], edge_y[inside]
+    if x.size < 30:
+        return []
+    x0, x1 = np.percentile(x, [33.3, 66.7])
+    slopes = []
+    for part in (x <= x0, x >= x1):
+        if np.count_nonzero(part) < 10 or np.ptp(x[part]) == 0:
+            return []
+        slopes.append(np.polyfit(x[part], y[part], 1)[0])
+    angles = np.degrees(np.arctan(slopes))
+    if angles[0] * angles[1] < 0 and min(abs(angles)) > SIGN_CHANGE_DEG:
+        return [f"the slope changes sign along the ledge ({angles[0]:+.1f} and {angles[1]:+.1f} deg at its ends)"]
+    return []
+
+
+def aor_reasons(result, material):
+    """Reasons (list of str) why an angle of repose cannot be trusted; empty when it can.
+
+    Parameters
+    ----------
+    result : AorResult
+        In the frame of ``material`` (the ROI).
+    material : ndarray of bool
+        The material mask it was measured on.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import angle_of_repose
+    >>> from imaging.quality import aor_reasons
+    >>> yy, xx = np.mgrid[:200, :300] + 0.5
+    >>> mask = yy > 40 + 0.5 * xx
+    >>> aor_reasons(angle_of_repose(mask), mask)
+    []
+    >>> mask[:3, 200:] = True  # a strip of the image's top taken for material
+    >>> aor_reasons(angle_of_repose(mask), mask)[0]
+    "the top edge runs along the ROI's top border in 33% of its columns (allowed 2%): ..."
+    """
+    reasons = material_reasons(material)
+    x, y = result.edge_x, result.edge_y
+    on_top = float(np.mean(y <= 0)) if y.size else 0.0
+    if on_top > MAX_TOP_BORDER_SHARE:
+        reasons.append(f"the top edge runs along the ROI's top border in {100 * on_top:.0f}% of its columns "
+                       f"(allowed {100 * MAX_TOP_BORDER_SHARE:.0f}%): the material's top is not in the ROI, "
+                       "or background was taken for material")
+    names = ("slope",) if len(result.fits) == 1 else ("left flank", "right flank")
+    for fit, name in zip(result.fits, names):
+        reasons += _fit_reasons(fit, x, y, name)
+    if result.kind == "ledge":
+        reasons += _sign_change(result.fits[0], x, y)
+    else:
+        lo, hi = sorted((result.aor_left_deg, result.aor_right_deg))
+        if hi > MAX_FLANK_RATIO * lo:
+            reasons.append(f"the heap's flanks disagree wildly ({result.aor_left_deg:.1f} and "
+                           f"{result.aor_right_deg:.1f} deg; allowed a ratio of {MAX_FLANK_RATIO:g})")
+    return reasons
+
+
+def is_grayscale(image):
+    """True when all three channels of an RGB image are equal within 2 levels of 255.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import is_grayscale
+    >>> is_grayscale(np.full((2, 2, 3), 90, np.uint8)), is_grayscale(np.array([[[0, 255, 0]]], np.uint8))
+    (True, False)
+    """
+    rgb = as_float(image)
+    return bool(np.ptp(rgb, axis=2).max() <= 2.0 / 255.0)

@@ -1,0 +1,209 @@
+"""Material vs background without a plate or a screen: the granular region resting on the floor.
+
+The material is the textured region that touches the ROI's bottom rows (the rig floor);
+the background is whatever lies above it, smooth (a painted wall, a board, a gradient of
+light, vignetting) or not (labels, tape, tools). Two cues are used together:
+
+1. **Texture.** The local standard deviation of the luma (after a light blur that removes
+   sensor noise and JPEG blocks) over a Gaussian window of :data:`TEXTURE_SIGMA_PX`.
+   A bed of particles has it high everywhere (rims, shadows, particle-to-particle
+   changes); a wall has it near the noise floor. The threshold lies halfway (on a log
+   scale) between the texture of the floor rows and the smooth part of the ROI, and no
+   threshold is found at all when the floor rows are not textured (an empty rig, a plain
+   frame): then there is no material. Textured regions that do not connect to the floor
+   (a printed label, tools on the wall) are dropped.
+2. **Colour.** The texture window smears the mask about two window widths beyond the
+   material; that outer band is decided by colour: a pixel is background when its colour
+   is within a tolerance of the background seen just outside the band (the nearest
+   pixel of sure background, so gradients and vignetting are followed). Where the
+   material's own colour cannot be told from the background's (white pellets on a white
+   wall) the band is left to texture alone.
+
+Holes enclosed by the material are filled: the scene cannot be seen through a bed, and
+dark gaps between particles are a matter for :func:`imaging.segment.segment_mixture`.
+"""
+
+from __future__ import annotations
+
+import logging
+
+import cv2
+import numpy as np
+from scipy import ndimage
+from skimage import morphology
+
+from imaging.errors import NoMaterialError
+from imaging.io import as_float
+from imaging.segment import luma
+
+log = logging.getLogger(__name__)
+
+#: Gaussian window (sigma, px at working resolution) of the local texture measure.
+TEXTURE_SIGMA_PX = 3.0
+#: Floor rows whose texture is below this (luma std in [0, 1]) hold no granular material.
+MIN_TEXTURE = 0.02
+#: The floor's texture must exceed the smooth part of the ROI by this factor.
+MIN_TEXTURE_CONTRAST = 2.5
+#: Colour distance (RGB in [0, 1]) below which a band pixel matches the background.
+COLOUR_TOLERANCE = 0.10
+#: Share of the material's pixels that must differ from the background for the colour cue.
+MIN_COLOUR_SEPARATION = 0.8
+
+
+def texture_energy(image, *, sigma=TEXTURE_SIGMA_PX):
+    """Local standard deviation of the luma over a Gaussian window.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image (uint8, uint16 or float in [0, 1]).
+    sigma : float
+        Window sigma, px.
+
+    Returns
+    -------
+    ndarray of float32, shape (H, W)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.texture import texture_energy
+    >>> flat = np.full((40, 40, 3), 0.5, np.float32)
+    >>> float(texture_energy(flat).max())
+    0.0
+    >>> chequer = np.indices((40, 40)).sum(axis=0) // 4 % 2
+    >>> round(float(texture_energy(np.repeat(chequer[..., None], 3, 2).astype(np.float32))[20, 20]), 2)
+    0.25
+    """
+    y = cv2.GaussianBlur(luma(image), (0, 0), 1.0)
+    mean = cv2.GaussianBlur(y, (0, 0), sigma)
+    mean2 = cv2.GaussianBlur(y * y, (0, 0), sigma)
+    return np.sqrt(np.maximum(mean2 - mean * mean, 0.0))
+
+
+def _seed_rows(height):
+    return max(3, height // 25)
+
+
+def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
+    """Texture of an image, of its floor rows and of its smooth part; raise if the floor is not textured.
+
+    The floor is the middle half of the bottom rows (1/25 of the height, at least 3); the
+    smooth part is the 5th percentile of the texture.
+
+    Returns
+    -------
+    energy : ndarray of float32
+        :func:`texture_energy` of the image.
+    floor, smooth : float
+
+    Raises
+    ------
+    NoMaterialError
+        If the floor's texture is below :data:`MIN_TEXTURE` or below
+        :data:`MIN_TEXTURE_CONTRAST` times the smooth part's (a plain frame, an empty rig).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.texture import floor_texture
+    >>> floor_texture(np.full((100, 100, 3), 255, np.uint8))
+    Traceback (most recent call last):
+    ...
+    imaging.errors.NoMaterialError: no textured material on the floor of the ROI (texture 0.000 of the bottom rows, 0.000 of the smooth part; material needs >= 0.02 and 2.5 x the smooth part)
+    """
+    rgb = as_float(image)
+    height, width = rgb.shape[:2]
+    if height < 8 * sigma or width < 8 * sigma:
+        raise NoMaterialError(f"ROI of {width} x {height} px is too small for the texture measure (sigma {sigma} px)")
+    energy = texture_energy(rgb, sigma=sigma)
+    rows = _seed_rows(height)
+    floor = float(np.median(energy[-rows:, width // 4 : width - width // 4]))
+    smooth = float(np.percentile(energy, 5))
+    log.debug("texture: floor %.4f, smooth part %.4f", floor, smooth)
+    if floor < MIN_TEXTURE or floor < MIN_TEXTURE_CONTRAST * smooth:
+        raise NoMaterialError(
+            f"no textured material on the floor of the ROI (texture {floor:.3f} of the bottom rows, "
+            f"{smooth:.3f} of the smooth part; material needs >= {MIN_TEXTURE:g} and "
+            f"{MIN_TEXTURE_CONTRAST:g} x the smooth part)"
+        )
+    return energy, floor, smooth
+
+
+def _floor_connected(mask, seed_rows):
+    """The components of ``mask`` that reach into the bottom ``seed_rows`` rows, with every
+    background region that does not reach the top row filled (the floor and the sides
+    count as closed: nothing is seen through the bed)."""
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    if n == 0:
+        return mask
+    floor = np.unique(lab[-seed_rows:])
+    kept = np.pad(np.isin(lab, floor[floor > 0]), ((0, 1), (1, 1)), constant_values=True)
+    return ndimage.binary_fill_holes(kept)[:-1, 1:-1]
+
+
+def _disc(radius):
+    return morphology.disk(max(1, int(round(radius))))
+
+
+def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE):
+    """Material mask of a photo without plate or screen: the textured region on the floor.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB photo of the region of interest, the material standing on its bottom rows.
+    sigma : float
+        Texture window sigma, px (see :func:`texture_energy`).
+    tolerance : float
+        Colour distance (RGB in [0, 1]) below which a pixel of the boundary band is
+        background.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        True for material.
+
+    Raises
+    ------
+    NoMaterialError
+        If the floor rows are not textured (an empty rig, a plain frame).
+
+    Examples
+    --------
+    >>> from imaging.synthetic import photo_like, slope_image
+    >>> sample = slope_image(angle_deg=30.0, material="mixture", seed=3)
+    >>> photo = photo_like(sample, background="wall", seed=4)
+    >>> mask = floor_material(photo.image)
+    >>> bool((mask != (sample.labels > 0)).mean() < 0.01)
+    True
+    """
+    rgb = as_float(image)
+    energy, floor, smooth = floor_texture(rgb, sigma=sigma)
+    seed_rows = _seed_rows(rgb.shape[0])
+    threshold = float(np.sqrt(floor * max(smooth, 0.25 * MIN_TEXTURE)))
+    coarse = _floor_connected(energy > threshold, seed_rows)
+    if not coarse.any():
+        raise NoMaterialError("no textured region reaches the floor of the ROI")
+    return _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows)
+
+
+def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):
+    """Cut the texture mask down to the pixels textured at half the window, less those whose
+    colour matches the background next to them (see the module docstring)."""
+    fine_energy = texture_energy(rgb, sigma=0.5 * sigma)
+    floor = float(np.median(fine_energy[-seed_rows:]))
+    material = coarse & (fine_energy > np.sqrt(floor * max(float(np.percentile(fine_energy, 5)), 0.25 * MIN_TEXTURE)))
+    sure_background = ~(cv2.dilate(coarse.astype(np.uint8), _disc(3 * sigma).astype(np.uint8)) > 0)
+    core = ndimage.binary_erosion(coarse, structure=_disc(3 * sigma), border_value=1)
+    if sure_background.sum() >= 0.01 * coarse.size and core.any():
+        smooth = cv2.GaussianBlur(rgb, (0, 0), 1.0)
+        reach, (ii, jj) = ndimage.distance_transform_edt(~sure_background, return_indices=True)
+        distance = np.linalg.norm(smooth - smooth[ii, jj], axis=2)
+        ring = core & ~ndimage.binary_erosion(core, structure=_disc(3 * sigma), border_value=1)
+        separation = float(np.mean(distance[ring] > tolerance)) if ring.any() else 0.0
+        log.debug("colour separation of material and background: %.3f", separation)
+        if separation >= MIN_COLOUR_SEPARATION:
+            material &= ~((reach <= 5 * sigma) & (distance <= tolerance))
+    material = morphology.remove_small_objects(material, max_size=int(4 * sigma * sigma), connectivity=2)
+    return _floor_connected(material, seed_rows)
