@@ -23,6 +23,7 @@ from imaging.quality import aor_reasons, is_grayscale, material_reasons
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
+from imaging.texture import floor_components
 from imaging.segment import BACKGROUND, PELLET, SINTER, luma, segment_material, segment_mixture
 from imaging.tiles import DEFAULT_MIN_OCCUPANCY, DEFAULT_TILE_MM, tile_fractions
 
@@ -51,6 +52,8 @@ class _Segmented:
         self.green = replace_background(self.work, method=background, plate=work_plate, key_colour=key_colour,
                                         tolerance=tolerance)
         self.material = material_of(self.green, threshold=threshold, min_size=round(min_size * self.scale**2))
+        if background != "exact":
+            self.material = floor_components(self.material)
 
     def full(self, mask):
         """A working-resolution mask at the ROI's full size."""

@@ -5,6 +5,12 @@ Colour spaces: material vs background uses the green dominance ``G - max(R, B)``
 (1 for pure green, about 0 for the achromatic materials); pellet vs sinter uses the
 luma ``Y = 0.299 R + 0.587 G + 0.114 B`` of the material pixels. Both thresholds are
 found by Otsu's method unless given.
+
+Dark gaps between particles (shadows in a photo, the background seen between spheres in
+a screenshot) are **neither pellet nor sinter**: they are background, for the tile
+occupancy too. In a photo a gap is a pixel darker than :data:`GAP_FRACTION` of the
+local sinter luma (the mean luma of the sinter pixels around it), so the rule follows
+uneven lighting; a flat-coloured screenshot has no such pixels.
 """
 
 from __future__ import annotations
@@ -22,6 +28,8 @@ log = logging.getLogger(__name__)
 
 #: Labels of :func:`segment_mixture`.
 BACKGROUND, PELLET, SINTER = 0, 1, 2
+#: A material pixel darker than this fraction of the local sinter luma is a gap (background).
+GAP_FRACTION = 0.6
 
 
 def green_dominance(image):
@@ -167,6 +175,35 @@ def luma_threshold_map(y, material, *, block_px, min_contrast=0.25):
     return cv2.resize(grid.astype(np.float32), (width, height), interpolation=cv2.INTER_LINEAR)
 
 
+def dark_gaps(y, sinter, *, sigma_px):
+    """Gaps between particles: sinter-class pixels darker than :data:`GAP_FRACTION` of the local sinter luma.
+
+    Parameters
+    ----------
+    y : ndarray of float, shape (H, W)
+        Luma.
+    sinter : ndarray of bool, shape (H, W)
+        Pixels classed as sinter (the dark class, where gaps fall).
+    sigma_px : float
+        Gaussian window of the local sinter luma, px.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.segment import dark_gaps
+    >>> y = np.full((20, 20), 0.3, np.float32); y[8:11, 8:11] = 0.04
+    >>> int(dark_gaps(y, np.ones((20, 20), bool), sigma_px=5).sum())
+    9
+    """
+    weight = cv2.GaussianBlur(sinter.astype(np.float32), (0, 0), sigma_px)
+    level = cv2.GaussianBlur(np.where(sinter, y, 0).astype(np.float32), (0, 0), sigma_px) / np.maximum(weight, 1e-6)
+    return sinter & (y < GAP_FRACTION * level)
+
+
 def segment_mixture(image, *, material=None, threshold=None, material_threshold=None, block_px=None, min_size=0):
     """Label pellets (bright), sinter (dark) and background.
 
@@ -194,7 +231,8 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     Returns
     -------
     ndarray of uint8, shape (H, W)
-        :data:`BACKGROUND` (0), :data:`PELLET` (1) or :data:`SINTER` (2).
+        :data:`BACKGROUND` (0), :data:`PELLET` (1) or :data:`SINTER` (2); dark gaps
+        between particles (see :func:`dark_gaps`) are background.
 
     Examples
     --------
@@ -224,4 +262,6 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     labels = np.full(material.shape, BACKGROUND, np.uint8)
     labels[material] = SINTER
     labels[pellet] = PELLET
+    sinter = labels == SINTER
+    labels[dark_gaps(y, sinter, sigma_px=max(8.0, min(y.shape) / 16))] = BACKGROUND
     return labels

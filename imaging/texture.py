@@ -130,6 +130,29 @@ def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
     return energy, floor, smooth
 
 
+def floor_components(mask):
+    """The components of a material mask that reach the ROI's floor (its bottom rows).
+
+    Objects that do not connect to the material on the floor (labels, tape or tools in
+    the background, seen in front of a screen or missed by a plate) are dropped; holes
+    are left as they are.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.texture import floor_components
+    >>> m = np.zeros((100, 50), bool); m[60:] = True; m[10:20, 5:15] = True
+    >>> int(floor_components(m).sum())
+    2000
+    """
+    mask = np.asarray(mask, dtype=bool)
+    lab, n = ndimage.label(mask, structure=np.ones((3, 3)))
+    if n == 0:
+        return mask
+    floor = np.unique(lab[-_seed_rows(mask.shape[0]):])
+    return np.isin(lab, floor[floor > 0])
+
+
 def _floor_connected(mask, seed_rows):
     """The components of ``mask`` that reach into the bottom ``seed_rows`` rows, with every
     background region that does not reach the top row filled (the floor and the sides
