@@ -1,8 +1,12 @@
-"""Command line: ``imaging aor|rsd|segment FOLDER`` measure every image of a folder.
+"""Command line: ``imaging aor|rsd|segment PATH`` measure every image of a folder, or one image file.
 
 Each command writes its table(s), ``summary.json`` and overlay PNGs to ``--out``
-(default ``FOLDER/imaging``). An image that cannot be read or measured gets a row with
-its status and reason; the others are measured. A folder without images is an error.
+(default ``FOLDER/imaging``, or the file's folder's ``imaging``). An image that cannot
+be read or measured gets a row with its status and reason; the others are measured. A
+folder without images is an error. A background plate in the folder (a file whose name
+starts with ``plate``, as the samples ship it, or the ``--plate`` file) is never
+measured; when ``--plate`` is not given and the folder holds exactly one, it is used as
+the plate for ``--background auto|plate``.
 """
 
 from __future__ import annotations
@@ -88,7 +92,7 @@ def _fraction(ctx, param, value):
 def common_options(func):
     """Options shared by all commands."""
     options = [
-        click.argument("folder", type=click.Path(exists=True, file_okay=False, path_type=Path)),
+        click.argument("folder", metavar="PATH", type=click.Path(exists=True, path_type=Path)),
         click.option("--out", "out", type=click.Path(file_okay=False, path_type=Path), default=None,
                      help="Output folder [default: FOLDER/imaging]."),
         click.option("--mm-per-px", type=float, callback=_mm_per_px, default=None, help="Pixel scale, mm per pixel."),
@@ -114,7 +118,7 @@ def common_options(func):
 class _Run:
     """Shared setup of a command: scale, ROI, plate, output folder, image list."""
 
-    def __init__(self, folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose):
+    def __init__(self, folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background="auto"):
         logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(message)s",
                             handlers=[RichHandler(show_time=False, show_path=False)], force=True)
         if mm_per_px is not None and scale_points is not None:
@@ -131,17 +135,25 @@ class _Run:
                 self.roi = None if roi is None else parse_roi(roi)
         except ValueError as exc:
             raise click.BadParameter(str(exc), param_hint="--roi/--roi-mm") from None
+        images = [folder] if folder.is_file() else list_images(folder)
+        plates = [p for p in images if is_plate_name(p)]
+        if plate is None and len(plates) == 1 and background in ("auto", "plate") and folder.is_dir():
+            plate = plates[0]
+            log.info("using %s in the folder as the background plate", plate.name)
+        self.plate_path = plate
         self.plate = None
         if plate is not None:
             try:
                 self.plate = read_image(plate)
             except ValueError as exc:
                 raise click.BadParameter(str(exc), param_hint="--plate") from None
-        self.images = [p for p in list_images(folder) if plate is None or p.resolve() != plate.resolve()]
+        self.images = [p for p in images if not is_plate_name(p) and (plate is None or p.resolve() != plate.resolve())]
         if not self.images:
             raise click.ClickException(
-                f"no images in {folder} (looked for .png, .jpg, .jpeg, .tif, .tiff files)")
-        self.out = out if out is not None else folder / "imaging"
+                f"no images in {folder} (looked for .png, .jpg, .jpeg, .tif, .tiff files; "
+                "files named plate* are background plates, never measured)")
+        base = folder.parent if folder.is_file() else folder
+        self.out = out if out is not None else base / "imaging"
         self.out.mkdir(parents=True, exist_ok=True)
 
     def each(self, label):
@@ -157,6 +169,19 @@ class _Run:
                 except ValueError as exc:
                     yield path, None, exc
                 progress.advance(task)
+
+
+def is_plate_name(path):
+    """True for a file named as a background plate (``plate*``, any case), which is never measured.
+
+    Examples
+    --------
+    >>> from pathlib import Path
+    >>> from imaging.cli import is_plate_name
+    >>> is_plate_name(Path("rig/Plate.png")), is_plate_name(Path("rig/photo_0.jpg"))
+    (True, False)
+    """
+    return Path(path).stem.lower().startswith("plate")
 
 
 @click.group()
@@ -183,21 +208,22 @@ def _measure(path, image, func):
 @click.option("--overlay/--no-overlay", default=True, show_default=True, help="Write overlay PNGs.")
 def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose,
         kind, band, threshold, overlay):
-    """Angle of repose of every image in FOLDER (aor.csv, summary.json, *_aor.png)."""
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose)
+    """Angle of repose of every image in PATH, a folder or one image (aor.csv, summary.json, *_aor.png)."""
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
     rows = []
     for path, image, error in run.each("aor"):
         result = None
         if error is None:
             result, error = _measure(path, image, lambda img: measure_aor(
                 img, kind=kind, roi=run.roi, band=band, background=background, plate=run.plate,
-                key_colour=key_colour, tolerance=tolerance, threshold=threshold))
+                key_colour=key_colour, tolerance=tolerance, threshold=threshold, mm_per_px=run.mm_per_px))
         rows.append(aor_row(path.name, result, error))
         if result is not None and overlay:
             write_image(run.out / f"{path.stem}_aor.png", draw_aor(image, result, roi=run.roi))
     write_csv(run.out / "aor.csv", rows, AOR_COLUMNS)
     settings = {"command": "aor", "kind": kind, "band": list(band), "background": background,
-                "roi": None if run.roi is None else run.roi.as_text(), "mm_per_px": run.mm_per_px}
+                "roi": None if run.roi is None else run.roi.as_text(), "mm_per_px": run.mm_per_px,
+                "plate": None if run.plate_path is None else run.plate_path.name}
     write_summary(run.out / "summary.json", folder_summary(rows, AOR_METRICS, settings=settings))
     _report(rows, run.out)
 
@@ -217,10 +243,10 @@ def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
 @click.option("--overlay/--no-overlay", default=True, show_default=True, help="Write overlay PNGs.")
 def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose,
         tile_mm, min_occupancy, origin_mm, ddof, threshold, overlay):
-    """Segregation index (RSD of pellets and sinter, Lacey) of every image in FOLDER."""
+    """Segregation index (RSD of pellets and sinter, Lacey) of every image in PATH, a folder or one image."""
     if mm_per_px is None and scale_points is None:
         raise click.UsageError("rsd needs the pixel scale: give --mm-per-px or --scale-points")
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose)
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
     rows = []
     for path, image, error in run.each("rsd"):
         result = None
@@ -235,7 +261,7 @@ def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
     write_csv(run.out / "rsd.csv", rows, RSD_COLUMNS)
     settings = {"command": "rsd", "tile_mm": tile_mm, "min_occupancy": min_occupancy, "origin_mm": list(origin_mm),
                 "ddof": ddof, "background": background, "roi": None if run.roi is None else run.roi.as_text(),
-                "mm_per_px": run.mm_per_px}
+                "mm_per_px": run.mm_per_px, "plate": None if run.plate_path is None else run.plate_path.name}
     write_summary(run.out / "summary.json", folder_summary(rows, RSD_METRICS, settings=settings))
     _report(rows, run.out)
 
@@ -243,8 +269,8 @@ def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
 @main.command()
 @common_options
 def segment(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose):
-    """Write the masks of every image in FOLDER: *_green.png, *_material.png, *_pellet.png, *_sinter.png, *_labels.png."""
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose)
+    """Write the masks of every image in PATH: *_green.png, *_material.png, *_pellet.png, *_sinter.png, *_labels.png."""
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
     failed = {}
     for path, image, error in run.each("segment"):
         if error is None:
@@ -272,9 +298,9 @@ def _report(rows, out):
         if row["status"] != "ok":
             click.echo(f"{row['file']}: {row['status']}", err=True)
     ok = sum(row["status"] == "ok" for row in rows)
-    click.echo(f"{ok} of {len(rows)} images measured; results in {out}")
+    click.echo(f"{ok} of {len(rows)} images measured ok (only these are summarised); results in {out}")
     if ok == 0:
-        raise click.ClickException("no image could be measured; see the status column")
+        raise click.ClickException("no image could be measured ok; see the status column")
 
 
 @main.command()

@@ -1,6 +1,8 @@
-"""Overlay images that show what was measured: ROI, edge points, fitted lines and angles, tiles.
+"""Overlay images that show what was measured: ROI, material outline, edge points, fitted
+lines and angles, tiles, and the status.
 
 Drawn with OpenCV on a uint8 RGB copy of the image; coordinates are full-image pixels.
+Captions are white text on a filled dark box, one stroke width, sized to the image.
 """
 
 from __future__ import annotations
@@ -15,11 +17,37 @@ EDGE_RGB = (255, 0, 255)
 OUTLIER_RGB = (255, 140, 0)
 LINE_RGB = (255, 0, 0)
 TEXT_RGB = (255, 255, 255)
+OUTLINE_RGB = (0, 255, 255)
+SUSPECT_RGB = (255, 60, 60)
+_FONT = cv2.FONT_HERSHEY_SIMPLEX
 
 
-def _text(img, text, org, scale):
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, (0, 0, 0), 3, cv2.LINE_AA)
-    cv2.putText(img, text, org, cv2.FONT_HERSHEY_SIMPLEX, scale, TEXT_RGB, 1, cv2.LINE_AA)
+def _text(img, text, org, scale, colour=TEXT_RGB):
+    """Caption at ``org`` (its baseline's left end) on a filled dark box."""
+    thickness = max(1, int(round(2 * scale)))
+    (w, h), base = cv2.getTextSize(text, _FONT, scale, thickness)
+    x, y = int(org[0]), int(org[1])
+    pad = max(2, thickness)
+    cv2.rectangle(img, (x - pad, y - h - pad), (x + w + pad, y + base + pad), (0, 0, 0), -1)
+    cv2.putText(img, text, (x, y), _FONT, scale, colour, thickness, cv2.LINE_AA)
+
+
+def _caption_scale(img):
+    return max(0.4, img.shape[1] / 1400)
+
+
+def _outline(img, outline):
+    if outline:
+        contours = [np.round(c).astype(np.int32).reshape(-1, 1, 2) for c in outline]
+        cv2.polylines(img, contours, True, OUTLINE_RGB, max(1, img.shape[1] // 600), cv2.LINE_AA)
+
+
+def _status(img, result, scale, row):
+    if result.status != "ok":
+        step = int(32 * scale) + 6
+        _text(img, f"SUSPECT: {result.reasons[0][:90]}", (10, row), scale, SUSPECT_RGB)
+        for k, reason in enumerate(result.reasons[1:3]):
+            _text(img, reason[:100], (10, row + (k + 1) * step), 0.8 * scale, SUSPECT_RGB)
 
 
 def _roi(img, roi):
@@ -48,11 +76,13 @@ def draw_aor(image, result, *, roi=None):
     Returns
     -------
     ndarray of uint8, shape (H, W, 3)
-        Edge points (magenta), fit band limits (thin), fitted lines (red) with their angle.
+        Material outline (cyan), edge points (magenta), fit band limits (thin), fitted
+        lines (red) with their angle, the status when not ok (red captions).
     """
     img = to_uint8(image).copy()
     _roi(img, roi)
-    scale = max(0.4, min(img.shape[:2]) / 800)
+    _outline(img, result.outline)
+    scale = _caption_scale(img)
     for x, y in zip(result.edge_x.astype(int), result.edge_y.astype(int)):
         cv2.circle(img, (int(x), int(y)), 1, EDGE_RGB, -1)
     for fit in result.fits:
@@ -64,8 +94,10 @@ def draw_aor(image, result, *, roi=None):
             cv2.line(img, (int(x0), int(yb)), (int(x1), int(yb)), OUTLIER_RGB, 1)
         mid = ((p0[0] + p1[0]) // 2, (p0[1] + p1[1]) // 2 - 10)
         _text(img, f"{fit.angle_deg:.2f} deg", mid, scale)
+    top = int(30 * scale) + 8
     _text(img, f"AoR {result.aor_deg:.2f} deg ({result.kind}), residual {result.residual_px:.2f} px",
-          (10, int(30 * scale) + 5), scale)
+          (10, top), scale)
+    _status(img, result, scale, 2 * top)
     return img
 
 
@@ -83,7 +115,7 @@ def draw_tiles(image, result, *, roi=None):
     -------
     ndarray of uint8, shape (H, W, 3)
         Kept tiles tinted from blue (no pellets) to red (all pellets) with C_pellet printed;
-        dropped tiles outlined in grey with a cross.
+        dropped tiles outlined in grey with a cross; the material outline (cyan).
     """
     img = to_uint8(image).copy()
     tint = img.astype(np.float32)
@@ -110,6 +142,10 @@ def draw_tiles(image, result, *, roi=None):
                 cv2.rectangle(img, (x0, y0), (x1, y1), (128, 128, 128), 1)
                 cv2.line(img, (x0, y0), (x1, y1), (128, 128, 128), 1)
     _roi(img, roi)
+    _outline(img, result.outline)
+    caption = _caption_scale(img)
+    top = int(30 * caption) + 8
     _text(img, f"RSD pellet {result.rsd_pellet:.3f}  sinter {result.rsd_sinter:.3f}  "
-               f"tiles {result.tiles_kept} kept / {result.tiles_dropped} dropped", (10, 25), 0.6)
+               f"tiles {result.tiles_kept} kept / {result.tiles_dropped} dropped", (10, top), caption)
+    _status(img, result, caption, 2 * top)
     return img

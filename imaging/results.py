@@ -15,17 +15,28 @@ AOR_METRICS = ("aor_deg", "aor_left_deg", "aor_right_deg", "residual_px")
 RSD_METRICS = ("rsd_pellet", "rsd_sinter", "lacey", "tiles_kept", "tiles_dropped")
 
 
-def status_of(error):
-    """``"ok"`` for no error, else ``"<code>: <reason>"`` (code from the exception's ``status``)."""
-    if error is None:
-        return "ok"
-    return f"{getattr(error, 'status', 'error')}: {error}"
+def status_of(error, result=None):
+    """``"ok"``; ``"suspect: <reasons>"`` for a result that did not pass the quality gates;
+    or ``"<code>: <reason>"`` for an error (code from the exception's ``status``).
+
+    Examples
+    --------
+    >>> from imaging.errors import NoEdgeError
+    >>> from imaging.results import status_of
+    >>> status_of(NoEdgeError("flat"))
+    'no_edge: flat'
+    """
+    if error is not None:
+        return f"{getattr(error, 'status', 'error')}: {error}"
+    if result is not None and result.status != "ok":
+        return f"{result.status}: {'; '.join(result.reasons)}"
+    return "ok"
 
 
 def aor_row(file, result=None, error=None):
     """One ``aor.csv`` row (a dict) for a measured image, or for one that failed with ``error``."""
     row = dict.fromkeys(AOR_COLUMNS, math.nan)
-    row.update(file=str(file), band="", status=status_of(error))
+    row.update(file=str(file), band="", status=status_of(error, result))
     if result is not None:
         lo, hi = result.band
         row.update(aor_deg=result.aor_deg, aor_left_deg=result.aor_left_deg, aor_right_deg=result.aor_right_deg,
@@ -36,7 +47,7 @@ def aor_row(file, result=None, error=None):
 def rsd_row(file, result=None, error=None):
     """One ``rsd.csv`` row (a dict) for a measured image, or for one that failed with ``error``."""
     row = dict.fromkeys(RSD_COLUMNS, math.nan)
-    row.update(file=str(file), status=status_of(error))
+    row.update(file=str(file), status=status_of(error, result))
     if result is not None:
         row.update(rsd_pellet=result.rsd_pellet, rsd_sinter=result.rsd_sinter, lacey=result.lacey,
                    tiles_kept=result.tiles_kept, tiles_dropped=result.tiles_dropped)
@@ -61,6 +72,9 @@ def write_csv(path, rows, columns):
 def folder_summary(rows, metrics, *, settings=None):
     """Summary over a folder's images: per metric mean, std, n and 95% CI half-width of the ok rows.
 
+    Only ``"ok"`` rows are summarised; ``left_out`` counts the others by status code
+    (``suspect``, ``no_edge``, ...) and ``failed`` gives each one's status.
+
     Examples
     --------
     >>> from imaging.results import folder_summary
@@ -68,13 +82,19 @@ def folder_summary(rows, metrics, *, settings=None):
     ...         {"file": "b.png", "aor_deg": 42.0, "status": "ok"},
     ...         {"file": "c.png", "aor_deg": float("nan"), "status": "no_edge: flat"}]
     >>> s = folder_summary(rows, ["aor_deg"])
-    >>> s["images"], s["measured"], s["metrics"]["aor_deg"]["mean"]
-    (3, 2, 41.0)
+    >>> s["images"], s["measured"], s["metrics"]["aor_deg"]["mean"], s["left_out"]
+    (3, 2, 41.0, {'no_edge': 1})
     """
     ok = [row for row in rows if row["status"] == "ok"]
+    left_out = {}
+    for row in rows:
+        if row["status"] != "ok":
+            code = row["status"].split(":", 1)[0]
+            left_out[code] = left_out.get(code, 0) + 1
     return {
         "images": len(rows),
         "measured": len(ok),
+        "left_out": left_out,
         "failed": {row["file"]: row["status"] for row in rows if row["status"] != "ok"},
         "metrics": {m: summarize([float(row[m]) for row in ok]) for m in metrics},
         "settings": settings or {},
