@@ -138,3 +138,52 @@ def test_rsd_needs_a_scale(ledge_folder):
     result = CliRunner().invoke(main, ["rsd", str(ledge_folder)])
     assert result.exit_code == 2
     assert "--mm-per-px" in result.output
+
+
+def test_a_plate_in_the_folder_is_the_plate_never_a_replicate(tmp_path):
+    folder = tmp_path / "rig"
+    folder.mkdir()
+    for i, angle in enumerate((40.0, 42.0)):
+        photo = photo_like(slope_image(angle_deg=angle, seed=i), seed=20 + i, scene_seed=5)
+        write_image(folder / f"photo_{i}.jpg", photo.image, jpeg_quality=92)
+    write_image(folder / "plate.png", photo.plate)
+    result = CliRunner().invoke(main, ["aor", str(folder)])
+    assert result.exit_code == 0, result.output
+    rows = _rows(folder / "imaging" / "aor.csv")
+    assert [r["file"] for r in rows] == ["photo_0.jpg", "photo_1.jpg"]
+    summary = json.loads((folder / "imaging" / "summary.json").read_text())
+    assert summary["settings"]["plate"] == "plate.png"
+    assert abs(summary["metrics"]["aor_deg"]["mean"] - 41.0) < 0.5
+
+
+def test_suspect_rows_are_left_out_of_the_summary(tmp_path):
+    folder = tmp_path / "heaps"
+    folder.mkdir()
+    write_image(folder / "good.png", heap_image(left_deg=30.0, right_deg=28.0, seed=1).image)
+    write_image(folder / "lopsided.png", heap_image(left_deg=40.0, right_deg=12.0, seed=2).image)
+    result = CliRunner().invoke(main, ["aor", str(folder), "--kind", "heap", "--background", "exact"])
+    assert result.exit_code == 0, result.output
+    rows = {r["file"]: r for r in _rows(folder / "imaging" / "aor.csv")}
+    assert rows["good.png"]["status"] == "ok"
+    assert rows["lopsided.png"]["status"].startswith("suspect: the heap's flanks disagree")
+    summary = json.loads((folder / "imaging" / "summary.json").read_text())
+    assert summary["measured"] == 1 and summary["left_out"] == {"suspect": 1}
+    assert abs(summary["metrics"]["aor_deg"]["mean"] - 29.0) < 0.5
+
+
+def test_reproduce_command_measures_one_file_the_same_way(tmp_path):
+    import shlex
+
+    from imaging import Roi, measure_aor
+
+    image = slope_image(angle_deg=36.0, material="mixture", seed=3).image
+    image[:, :80] = (255, 255, 255)  # a wall of the rig, outside the ROI
+    write_image(tmp_path / "shot.png", image)
+    res = measure_aor(image, roi=Roi(100, 0, 600, 400), background="exact", mm_per_px=0.5)
+    words = shlex.split(res.reproduce_command(tmp_path / "shot.png"))
+    assert words[:2] == ["imaging", "aor"]
+    result = CliRunner().invoke(main, words[1:])
+    assert result.exit_code == 0, result.output
+    row = _rows(tmp_path / "imaging" / "aor.csv")[0]
+    assert float(row["aor_deg"]) == pytest.approx(res.aor_deg, abs=1e-6)
+    assert row["status"] == "ok"

@@ -1,0 +1,140 @@
+"""Photos as a lab takes them, without plate or screen: smooth and gradient walls, objects
+above the material, vignetting, side light, JPEG 60-90; and images that must not be "ok"."""
+
+import numpy as np
+import pytest
+
+from imaging import NoMaterialError, NoMixtureError, Roi, measure_aor, measure_rsd, working_shape
+from imaging.errors import ImagingError
+from imaging.resolution import WORKING_MAX_PIXELS
+from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
+
+# (angle, descends, scene, objects, vignette, side light, JPEG quality)
+LEDGES = [
+    (21.0, "right", "wall", ("crest", "toe"), 0.0, 0.0, 90),
+    (33.5, "left", "board", ("beside", "toe"), 0.3, 0.0, 60),
+    (47.0, "right", "gradient", ("crest", "beside", "toe"), 0.3, 0.3, 75),
+]
+
+
+@pytest.mark.parametrize("angle, descends, scene, objects, vignette, side, quality", LEDGES)
+def test_ledge_photo_without_plate_within_1_degree(angle, descends, scene, objects, vignette, side, quality):
+    sample = slope_image(angle_deg=angle, descends=descends, material="mixture", seed=int(angle))
+    photo = photo_like(sample, background=scene, objects=objects, vignette=vignette, side_light=side,
+                       jpeg_quality=quality, gaps=True, seed=int(angle) + 2)
+    result = measure_aor(photo.image)
+    assert result.background_method == "texture"
+    assert abs(result.aor_deg - angle) < 1.0
+    assert result.status == "ok", result.reasons
+
+
+def test_heap_photo_without_plate_flanks_within_1_5_degrees():
+    sample = heap_image(left_deg=31.0, right_deg=27.0, material="mixture", seed=8)
+    photo = photo_like(sample, background="gradient", objects=("crest", "toe"), vignette=0.3, side_light=0.3,
+                       jpeg_quality=70, gaps=True, seed=9)
+    result = measure_aor(photo.image, kind="heap")
+    assert abs(result.aor_left_deg - 31.0) < 1.5
+    assert abs(result.aor_right_deg - 27.0) < 1.5
+    assert result.status == "ok", result.reasons
+
+
+def test_mixture_photo_without_plate_rsd_within_0_01():
+    sample = mixture_image(seed=0)
+    photo = photo_like(sample, background="board", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=40)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) < 0.01
+    assert abs(result.rsd_sinter - photo.truth["rsd_sinter"]) < 0.01
+    assert result.tiles_kept == photo.truth["tiles_kept"]
+
+
+def test_objects_in_front_of_a_green_screen_are_dropped():
+    sample = mixture_image(seed=1)
+    photo = photo_like(sample, background="green", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=41)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert abs(result.rsd_sinter - photo.truth["rsd_sinter"]) < 0.01
+    assert result.tiles_kept == photo.truth["tiles_kept"]
+
+
+def test_dark_gaps_count_as_background():
+    sample = mixture_image(seed=2)
+    photo = photo_like(sample, background="clutter", gaps=True, blur=0, noise=0.0, jpeg_quality=None, seed=3)
+    from imaging import segment_image
+
+    labels = segment_image(photo.image, plate=photo.plate)
+    assert np.mean(labels[sample.gaps] == 0) > 0.95
+
+
+@pytest.mark.parametrize("value", [255, 0, 128])
+def test_plain_frame_has_no_material(value):
+    frame = np.full((400, 600, 3), value, np.uint8)
+    with pytest.raises(NoMaterialError, match="no textured material"):
+        measure_aor(frame)
+    with pytest.raises(NoMaterialError):
+        measure_aor(frame, background="grabcut")
+
+
+@pytest.mark.parametrize("value", [0, 128])
+def test_plain_frame_as_a_screenshot_is_no_mixture(value):
+    with pytest.raises(NoMixtureError, match="two distinguishable components"):
+        measure_rsd(np.full((300, 400, 3), value, np.uint8), mm_per_px=1.0, background="exact")
+
+
+def test_empty_rig_is_not_measured():
+    sample = slope_image(angle_deg=30.0, seed=1)
+    photo = photo_like(sample, background="board", objects=("crest", "beside", "toe"), seed=2)
+    with pytest.raises(ImagingError):
+        measure_aor(photo.plate)
+
+
+def test_grayscale_mixture_is_suspect():
+    sample = mixture_image(seed=3)
+    grey = np.repeat(np.round(sample.image @ np.array([0.299, 0.587, 0.114]))[..., None], 3, 2).astype(np.uint8)
+    result = measure_rsd(grey, mm_per_px=1.0)
+    assert result.status == "suspect"
+    assert any("grayscale" in r for r in result.reasons)
+
+
+def test_material_filling_the_roi_is_suspect():
+    sample = slope_image(angle_deg=30.0, material="mixture", seed=5)
+    photo = photo_like(sample, background="wall", seed=6)
+    result = measure_aor(photo.image, roi=Roi(0, 300, 600, 400))
+    assert result.status == "suspect"
+    assert any("top border" in r or "fills" in r for r in result.reasons)
+
+
+def test_the_image_top_taken_for_material_is_suspect():
+    sample = slope_image(angle_deg=21.0, material="mixture", seed=6)
+    image = sample.image.copy()
+    image[:4, 300:] = (255, 255, 255)  # a bright strip along the top, not green
+    result = measure_aor(image, background="exact")
+    assert result.status == "suspect"
+
+
+def test_wildly_disagreeing_heap_flanks_are_suspect():
+    sample = heap_image(left_deg=40.0, right_deg=12.0, material="pellet", seed=2)
+    result = measure_aor(sample.image, kind="heap", background="exact")
+    assert result.status == "suspect"
+    assert "disagree" in result.reasons[-1]
+
+
+def test_screenshot_of_a_pile_is_ok_and_records_its_settings():
+    sample = slope_image(angle_deg=38.0, material="mixture", seed=7)
+    roi = Roi(40, 0, 560, 400)
+    result = measure_aor(sample.image, roi=roi, background="exact", mm_per_px=0.5, band=(0.2, 0.8))
+    assert result.status == "ok" and abs(result.aor_deg - 38.0) < 0.5
+    assert (result.roi, result.mm_per_px, result.background, result.band) == (roi, 0.5, "exact", (0.2, 0.8))
+    assert result.working_scale == 1.0
+    assert result.reproduce_command("shot.png") == (
+        "imaging aor shot.png --kind ledge --roi 40,0,560,400 --band 0.2,0.8 --background exact --mm-per-px 0.5")
+
+
+def test_photos_are_segmented_at_the_working_resolution():
+    height, width = working_shape((4000, 6000))
+    assert height * width <= WORKING_MAX_PIXELS
+    assert working_shape((400, 600)) == (400, 600)
+    sample = slope_image(angle_deg=35.0, shape=(1200, 1800), mm_per_px=0.5, material="mixture", seed=9)
+    photo = photo_like(sample, background="board", seed=10, blur=1.5)
+    result = measure_aor(photo.image)
+    assert result.working_scale == pytest.approx(working_shape((1200, 1800))[1] / 1800)
+    assert abs(result.aor_deg - 35.0) < 1.0
+    assert result.edge_x.max() > 1700  # results in full-image pixels
