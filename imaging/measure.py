@@ -19,7 +19,7 @@ from imaging.background import GREEN, METHODS, choose_method, replace_background
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose
 from imaging.errors import NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, mixing_indices
-from imaging.quality import aor_reasons, is_grayscale, material_reasons
+from imaging.quality import aor_reasons, is_grayscale, material_reasons, outline_reasons
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
@@ -223,7 +223,8 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     -------
     RsdResult
         Tile edges in full-image pixels; ``status`` ``"ok"`` or ``"suspect"`` (material
-        filling the ROI or nearly absent, a grayscale image), and the settings used.
+        filling the ROI or nearly absent, a grayscale image, pellets of the background's
+        colour along an outline found by texture), and the settings used.
 
     Raises
     ------
@@ -242,12 +243,15 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     scale = check_mm_per_px(mm_per_px)
     seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
                      tolerance=tolerance, threshold=material_threshold, min_size=min_size)
-    labels = seg.full_labels(_labels(seg, threshold))
+    work_labels = _labels(seg, threshold)
+    labels = seg.full_labels(work_labels)
     x0, y0 = (0, 0) if roi is None else (roi.x0, roi.y0)
     origin = (origin_mm[0] - x0 * scale, origin_mm[1] - y0 * scale)
     tiles = tile_fractions(labels, mm_per_px=scale, tile_mm=tile_mm, origin_mm=origin, min_occupancy=min_occupancy)
     result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile)
     reasons = material_reasons(labels != BACKGROUND)
+    if seg.method == "texture":
+        reasons += outline_reasons(seg.work, work_labels)
     if is_grayscale(seg.work):
         reasons.append("grayscale image: pellets, sinter and background are told apart by colour as well as "
                        "brightness; measure a colour image")

@@ -9,7 +9,9 @@ them by a wide margin.
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
+from scipy import ndimage
 
 from imaging.io import as_float
 
@@ -25,6 +27,9 @@ MIN_COLUMN_COVERAGE = 0.4
 MIN_RISE_PX = 10.0
 #: Heap flanks disagree wildly when the steeper is more than this times the shallower.
 MAX_FLANK_RATIO = 2.0
+#: Median colour distance (RGB in [0, 1]) between the pellets along the material's outline
+#: and the background just outside it, below which the outline cannot be trusted.
+MIN_OUTLINE_CONTRAST = 0.2
 #: End thirds of a ledge's band whose slopes differ in sign by more than this (deg) each.
 SIGN_CHANGE_DEG = 3.0
 
@@ -145,3 +150,68 @@ def is_grayscale(image):
     """
     rgb = as_float(image)
     return bool(np.ptp(rgb, axis=2).max() <= 2.0 / 255.0)
+
+
+def outline_contrast(image, labels):
+    """Median colour distance between the pellets along the outline and the background next to them.
+
+    The pellet pixels within 6 px of the material's outline (holes filled, the floor rows
+    left out) are compared with the nearest background pixel 3-8 px outside it, after a blur of 1 px.
+    A pellet-coloured wall (off-white paint behind white pellets) gives about 0.13, a
+    grey board or a coloured wall 0.3 or more.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image.
+    labels : ndarray of int, shape (H, W)
+        Mixture labels of ``image`` (0 background, 1 pellet, 2 sinter).
+
+    Returns
+    -------
+    float
+        ``inf`` when there is no pellet on the outline or no background next to it.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import outline_contrast
+    >>> labels = np.zeros((60, 60), np.uint8); labels[30:] = 1
+    >>> image = np.zeros((60, 60, 3), np.float32); image[30:] = 0.9
+    >>> round(outline_contrast(image, labels), 3)
+    1.548
+    >>> image[:30] = 0.85
+    >>> round(outline_contrast(image, labels), 3)
+    0.086
+    """
+    material = ndimage.binary_fill_holes(np.asarray(labels) > 0)  # gaps between particles are not outside
+    rgb = cv2.GaussianBlur(as_float(image), (0, 0), 1.0)
+    outside = ndimage.distance_transform_edt(~material)
+    inside = ndimage.distance_transform_edt(material)
+    background = (outside >= 3) & (outside <= 8)
+    rim = (inside <= 6) & (np.asarray(labels) == 1)
+    rim[-max(3, material.shape[0] // 25):] = False
+    if not background.any() or not rim.any():
+        return float("inf")
+    _, (ii, jj) = ndimage.distance_transform_edt(~background, return_indices=True)
+    distance = np.linalg.norm(rgb[rim] - rgb[ii[rim], jj[rim]], axis=1)
+    return float(np.median(distance))
+
+
+def outline_reasons(image, labels):
+    """Reasons (list of str) why the material's outline found by texture cannot be trusted for tiles.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import outline_reasons
+    >>> labels = np.zeros((60, 60), np.uint8); labels[30:] = 1
+    >>> outline_reasons(np.full((60, 60, 3), 0.85, np.float32), labels)[0][:40]
+    'the pellets have the colour of the backg'
+    """
+    contrast = outline_contrast(image, labels)
+    if contrast >= MIN_OUTLINE_CONTRAST:
+        return []
+    return [f"the pellets have the colour of the background behind them (outline contrast {contrast:.2f}, "
+            f"need {MIN_OUTLINE_CONTRAST:g}): the material's outline comes from texture alone and biases the "
+            "tiles along it; use a background plate, a screen or a background of another colour"]

@@ -47,6 +47,15 @@ def test_mixture_photo_without_plate_rsd_within_0_01():
     assert result.tiles_kept == photo.truth["tiles_kept"]
 
 
+def test_mixture_against_a_wall_of_the_pellets_colour_is_suspect():
+    sample = mixture_image(seed=1)
+    photo = photo_like(sample, background="wall", objects=("crest", "toe"), jpeg_quality=90, gaps=True, seed=41)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.01  # the outline is off: must not be ok
+    assert result.status == "suspect"
+    assert any("colour of the background" in r for r in result.reasons)
+
+
 def test_objects_in_front_of_a_green_screen_are_dropped():
     sample = mixture_image(seed=1)
     photo = photo_like(sample, background="green", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=41)
