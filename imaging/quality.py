@@ -25,6 +25,8 @@ MIN_BAND_COVERAGE = 0.6
 MIN_COLUMN_COVERAGE = 0.4
 #: A slope below this many pixels of height cannot be fitted reliably.
 MIN_RISE_PX = 10.0
+#: Largest robust scatter (MAD scale) of the edge about a fit, px and share of the band's height.
+MAX_RESIDUAL = (3.0, 0.03)
 #: Heap flanks disagree wildly when the steeper is more than this times the shallower.
 MAX_FLANK_RATIO = 2.0
 #: Median colour distance (RGB in [0, 1]) between the pellets along the material's outline
@@ -60,6 +62,11 @@ def _fit_reasons(fit, edge_x, edge_y, name):
     if hi_y - lo_y < MIN_RISE_PX * (fit.band[1] - fit.band[0]):
         reasons.append(f"{name}: the slope is only {(hi_y - lo_y) / (fit.band[1] - fit.band[0]):.0f} px high "
                        f"(need {MIN_RISE_PX:g})")
+        return reasons
+    limit = max(MAX_RESIDUAL[0], MAX_RESIDUAL[1] * (hi_y - lo_y))
+    if fit.residual_px > limit:
+        reasons.append(f"{name}: the edge scatters {fit.residual_px:.1f} px about the fitted line (allowed "
+                       f"{limit:.1f} px): it is not one straight slope (an object joined to the material?)")
         return reasons
     x0, x1 = fit.x_range
     inside = (edge_x >= x0) & (edge_x <= x1) & (edge_y >= lo_y) & (edge_y <= hi_y)

@@ -46,6 +46,9 @@ MIN_TEXTURE = 0.02
 MIN_TEXTURE_CONTRAST = 2.5
 #: Colour distance (RGB in [0, 1]) below which a band pixel matches the background.
 COLOUR_TOLERANCE = 0.10
+#: Farthest from sure background (in texture window sigmas) that a pixel is still compared
+#: with its colour: far enough to reach across a label or tool joined to the crest.
+COLOUR_REACH = 40
 #: Share of the material's pixels that must differ from the background for the colour cue.
 MIN_COLOUR_SEPARATION = 0.8
 
@@ -227,6 +230,6 @@ def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):
         separation = float(np.mean(distance[ring] > tolerance)) if ring.any() else 0.0
         log.debug("colour separation of material and background: %.3f", separation)
         if separation >= MIN_COLOUR_SEPARATION:
-            material &= ~((reach <= 5 * sigma) & (distance <= tolerance))
+            material &= ~((reach <= COLOUR_REACH * sigma) & (distance <= tolerance))
     material = morphology.remove_small_objects(material, max_size=int(4 * sigma * sigma), connectivity=2)
     return _floor_connected(material, seed_rows)

@@ -4,8 +4,9 @@ above the material, vignetting, side light, JPEG 60-90; and images that must not
 import numpy as np
 import pytest
 
-from imaging import NoMaterialError, NoMixtureError, Roi, measure_aor, measure_rsd, working_shape
+from imaging import NoMaterialError, NoMixtureError, Roi, angle_of_repose, measure_aor, measure_rsd, working_shape
 from imaging.errors import ImagingError
+from imaging.quality import aor_reasons
 from imaging.resolution import WORKING_MAX_PIXELS
 from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
 
@@ -35,6 +36,33 @@ def test_heap_photo_without_plate_flanks_within_1_5_degrees():
     result = measure_aor(photo.image, kind="heap")
     assert abs(result.aor_left_deg - 31.0) < 1.5
     assert abs(result.aor_right_deg - 27.0) < 1.5
+    assert result.status == "ok", result.reasons
+
+
+# (left, right, apex x, objects, vignette, JPEG quality, seed): labels and tape joined to the crest before
+BOARD_HEAPS = [
+    (24.3, 31.0, 416, ("crest", "beside", "toe"), 0.3, 75, 11),
+    (36.1, 32.9, 434, ("crest", "beside", "toe"), 0.0, 60, 21),
+    (22.9, 31.1, 403, ("beside", "toe"), 0.3, 75, 29),
+]
+
+
+@pytest.mark.parametrize("left, right, apex_x, objects, vignette, quality, seed", BOARD_HEAPS)
+def test_heap_on_a_board_with_objects_is_ok_within_1_5_degrees(left, right, apex_x, objects, vignette, quality, seed):
+    sample = heap_image(left_deg=left, right_deg=right, apex_x=apex_x, material="pellet", seed=seed)
+    photo = photo_like(sample, background="board", objects=objects, vignette=vignette, jpeg_quality=quality,
+                       gaps=True, seed=100 + seed)
+    result = measure_aor(photo.image, kind="heap")
+    assert abs(result.aor_left_deg - left) < 1.5
+    assert abs(result.aor_right_deg - right) < 1.5
+    assert result.status == "ok", result.reasons
+
+
+def test_pellet_ledge_with_a_label_above_the_crest_is_ok_within_1_degree():
+    sample = slope_image(angle_deg=40.5, descends="left", material="pellet", seed=0)
+    photo = photo_like(sample, background="board", objects=("crest",), jpeg_quality=75, gaps=True, seed=100)
+    result = measure_aor(photo.image)
+    assert abs(result.aor_deg - 40.5) < 1.0
     assert result.status == "ok", result.reasons
 
 
@@ -117,6 +145,14 @@ def test_the_image_top_taken_for_material_is_suspect():
     image[:4, 300:] = (255, 255, 255)  # a bright strip along the top, not green
     result = measure_aor(image, background="exact")
     assert result.status == "suspect"
+
+
+def test_an_edge_scattering_about_its_fit_is_suspect():
+    yy, xx = np.mgrid[:400, :600] + 0.5
+    rough = np.random.default_rng(0).uniform(-20, 20, 600)  # +-20 px per column, as an object's outline
+    mask = yy > np.clip(60 + 0.6 * (xx - 100), 60, 330) + rough
+    reasons = aor_reasons(angle_of_repose(mask), mask)
+    assert reasons and "scatters 9.8 px" in reasons[-1]
 
 
 def test_wildly_disagreeing_heap_flanks_are_suspect():
