@@ -119,7 +119,7 @@ def measure_image(image, cam, s_range, *, kind, band=BAND) -> dict:
     res = measure_aor(image, kind=kind, roi=roi, band=band, background="exact")
     return dict(aor_deg=float(res.aor_deg), aor_left_deg=float(res.aor_left_deg), aor_right_deg=float(res.aor_right_deg),
                 residual_px=float(res.residual_px), roi=[roi.x0, roi.y0, roi.x1, roi.y1], band=list(band),
-                background="exact", mm_per_px=cam.mm_per_px)
+                background="exact", mm_per_px=cam.mm_per_px, status=str(getattr(res, "status", "ok")))
 
 
 def measure_rsd_image(image, cam, s_range, *, origin_world, tile, min_occupancy) -> dict:
