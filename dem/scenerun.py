@@ -32,8 +32,11 @@ CHECK_STEPS = 200  # most steps between two checks (speed bound, lost bodies, st
 DEFAULT_MAX_REMOVED = 0.01  # share of a world's bodies that may leave its domain without a warning
 
 
-class _AppendingWriter(SnapshotWriter):
-    """A :class:`SnapshotWriter` that continues an existing file (resume)."""
+class AppendingWriter(SnapshotWriter):
+    """A :class:`SnapshotWriter` that continues an existing file (resume): the file's
+    ``/model`` and earlier snapshots are kept, new ones are added (a step written again
+    replaces its group). Restore the simulation from the file first
+    (:func:`dem.snapshots.restore`), which checks that it is the same scene."""
 
     def __init__(self, path, sim, *, restart: bool = True):  # noqa: D107 - as SnapshotWriter
         self.sim = sim
@@ -42,7 +45,9 @@ class _AppendingWriter(SnapshotWriter):
         self._f = h5py.File(self.path, "a")
 
 
-def _figures(sim):
+def progress_figures(sim) -> tuple[float, float, int]:
+    """(kinetic energy J, contacts per active particle, bodies removed) of ``sim`` now: the
+    figures of a progress line (:meth:`dem.runfolder.Progress.update`)."""
     from .diagnostics import contact_counts, kinetic_energy
 
     st = sim.state
@@ -159,7 +164,7 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
     stopped = error = None
     warned = np.zeros(model.n_worlds, bool)
     contact_files = []
-    writer_cls = _AppendingWriter if folder.resuming else SnapshotWriter
+    writer_cls = AppendingWriter if folder.resuming else SnapshotWriter
     base = dict(scene=str(scene_path), device=device, dt=sim.dt, duration=sc.duration, n_bodies=model.n_bodies,
                 n_worlds=model.n_worlds)
 
@@ -200,7 +205,7 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
                             raise LostParticlesError(msg + "; the run stops (--strict)")
                         warnings.append(msg)
                         log.warning(msg)
-                    progress.update(sim.state.time, sim.state.step, lambda: _figures(sim))
+                    progress.update(sim.state.time, sim.state.step, lambda: progress_figures(sim))
                     if on_chunk is not None:
                         on_chunk(sim)
                     stopped = stop.reason
@@ -225,7 +230,7 @@ def run_scene(scene_path, device: str, out_dir, *, mode: str = "new", vtk: bool 
         raise
     status = "partial" if sim.state.step < total else "complete"
     try:
-        progress.close(sim.state.time, sim.state.step, lambda: _figures(sim))
+        progress.close(sim.state.time, sim.state.step, lambda: progress_figures(sim))
         res = result(status)
         if status == "partial":
             folder.record(logging.WARNING, f"run stopped ({stopped}) at step {sim.state.step} of {total} (t = "
