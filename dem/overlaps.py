@@ -148,7 +148,7 @@ def find_deep_overlaps(sim, fraction: float = DEFAULT_FRACTION) -> Overlaps:
     if m.n_walls and m.n_spheres:
         sv = sim.solver
         out = wp.zeros(m.n_spheres, dtype=wp.int32, device=m.device)
-        sv.update_walls(st.time)
+        sv.update_walls(sim.control, st.step)
         wp.launch(_deep_in_walls, m.n_spheres, inputs=[st.kin, m.spheres, m.bodies, m.pairs, m.walls, st.wall_hist,
                                                         sim.dt, sv.contact_options, st.loads, fraction, out],
                   device=m.device)

@@ -1,10 +1,8 @@
 """``calibrate rig SCENE``, ``calibrate render OUT`` and ``calibrate measure OUT``: one rig
 scene run as a batch of one, and its saved output drawn and measured again."""
 
-import dataclasses
 import json
 import math
-import sys
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -54,73 +52,74 @@ def echo_kpis(kpis: dict, measurement: dict | None = None):
 @click.argument("scene", type=click.Path(dir_okay=False, path_type=Path))
 @click.option("--device", default="cpu", show_default=True, help="cpu or cuda:N")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=Path("out"),
-              show_default=True, help="Output folder (snapshots.h5, screenshot.png, result.json, vtk/)")
+              show_default=True, help="Output folder (snapshots.h5, screenshot.png, result.json, run.log, provenance/, vtk/)")
 @click.option("--vtk/--no-vtk", default=True, show_default=True, help="Also export VTK files for ParaView")
 @click.option("--coarse", type=float, default=None, help="Particle size factor (overrides [rig] coarse)")
 @click.option("--seed", type=int, default=None, help="Insertion seed (overrides [rig] seed)")
-def rig(scene, device, out_dir, vtk, coarse, seed):
+@click.option("--overwrite", is_flag=True, help="Start clean in an output folder that holds a previous run (its files "
+              "are removed)")
+@click.option("--resume", is_flag=True, help="Continue the run in the output folder from its last snapshot")
+@click.option("--time-limit", type=click.FloatRange(min=0), default=None,
+              help="Wall seconds after which the run stops cleanly (snapshot, partial result; continue with --resume)")
+@click.option("--progress-interval", type=click.FloatRange(min=0), default=5.0, show_default=True,
+              help="Wall seconds between progress lines (in run.log; on stdout when it is not a terminal)")
+def rig(scene, device, out_dir, vtk, coarse, seed, overwrite, resume, time_limit, progress_interval):
     """Run a rig SCENE (a TOML file with a [rig] table) through its stages and print its KPIs."""
+    from dem.runfolder import RunFolderError
     from dem.solver import NonFiniteStateError
 
-    from .batch import run_scene
-    from .config import ConfigError, load_rig_scene
+    from .config import ConfigError
+    from .rundir import run_rig_folder
 
+    if overwrite and resume:
+        raise click.UsageError("--overwrite and --resume exclude each other: start clean or continue, not both")
     device = _device(device)
+    ctx = click.get_current_context()
+    argv = ["calibrate", "rig", str(scene)] + [a for k, v in ctx.params.items() if k != "scene" and v not in (None, False)
+                                               and not (k == "vtk" and v) and not (k == "progress_interval" and v == 5.0)
+                                               for a in _option(k, v)]
     try:
-        cfg = load_rig_scene(scene)
-        changes = {k: v for k, v in (("coarse", coarse), ("seed", seed)) if v is not None}
-        cfg = dataclasses.replace(cfg, **changes) if changes else cfg
-    except (ConfigError, ValueError) as e:
-        raise click.ClickException(f"{scene}: {e}") from None
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), TextColumn("{task.fields[info]}"),
-                  TimeElapsedColumn(), transient=not sys.stderr.isatty()) as bar:
-        task = bar.add_task(scene.name, total=1.0, info="")
-
-        def progress(driver):
-            w = driver.worlds[0]
-            if not w.running:
-                return
-            st = w.stages[w.index]
-            cap = getattr(st, "cap", getattr(st, "duration", 0.0))
-            t = w.t_in(driver)
-            bar.update(task, description=f"{scene.name}: {st.name}", completed=min(1.0, t / cap) if cap else 0.0,
-                       info=f"{t:.2f} / {cap:.2f} s")
-
-        try:
-            res, batch = run_scene(cfg, device=device, out_dir=out_dir, progress=progress)
-        except NonFiniteStateError as e:
-            raise click.ClickException(f"run stopped: {e}") from None
-        except ValueError as e:
-            raise click.ClickException(f"{scene}: {e}") from None
-    d = res.details
+        d = run_rig_folder(scene, device=device, out_dir=out_dir,
+                           mode="overwrite" if overwrite else "resume" if resume else "new", coarse=coarse, seed=seed,
+                           vtk=vtk, time_limit_s=time_limit, progress_interval_s=progress_interval, argv=argv)
+    except (RunFolderError, ConfigError) as e:
+        raise click.ClickException(str(e)) from None
+    except NonFiniteStateError as e:
+        raise click.ClickException(f"run stopped: {e}") from None
+    if d.get("already_complete"):
+        click.echo(f"{out_dir}: the run is complete; nothing to resume")
+        return
+    if d["status"] == "partial":
+        click.echo(f"stopped ({d['stopped_by']}) at step {d['steps']} (t = {d['time']:.4f} s); continue with: "
+                   f"{d['continue_with']}")
+        ctx.exit(3)
     mb = d["mass_balance"]
-    sim = batch.sim
-    stages = ", ".join(f"{s['name']} {s['t_end'] - s['t_start']:.2f} s ({s['ended']})" for s in res.stages)
-    click.echo(f"{scene.name}: {d['rig']} at coarse x{cfg.coarse:g}, seed {cfg.seed}, {sim.model.n_bodies} bodies, "
-               f"dt {sim.dt:.3g} s, {res.sim_time:.3f} s simulated in {res.wall_s:.1f} s on {device}")
+    stages = ", ".join(f"{s['name']} {s['t_end'] - s['t_start']:.2f} s ({s['ended']})" for s in d["stages"])
+    click.echo(f"{scene.name}: {d['rig']} at coarse x{d['coarse']:g}, seed {d['params']['seed']}, "
+               f"{mb['inserted']} particles, dt {d['dt']:.3g} s, {d['time']:.3f} s simulated in {d['wall_s']:.1f} s "
+               f"on {device}")
     click.echo(f"stages: {stages}")
     click.echo(f"mass balance: inserted {mb['inserted']} ({mb['inserted_mass']:.3f} kg) = inside {mb['inside']} "
                f"({mb['inside_mass']:.3f} kg) + removed {mb['removed']} ({mb['removed_mass']:.3f} kg) + struck "
                f"{mb['struck']} ({mb['struck_mass']:.3f} kg): {'ok' if mb['balanced'] else 'MISMATCH'}")
-    echo_kpis(res.kpis, d.get("measurement"))
-    click.echo(f"status: {res.status}" + (f" ({res.error})" if res.error else ""))
-    for w in res.warnings:
+    echo_kpis(d["kpis"], d.get("measurement"))
+    click.echo(f"status: {d['kpi_status']}" + (f" ({d['error']})" if d.get("error") else ""))
+    for w in d.get("warnings", []):
         click.echo(f"warning: {w}", err=True)
     for k, v in d.get("files", {}).items():
         if v:
             click.echo(f"{k}: {v}")
-    if vtk and d.get("files", {}).get("snapshots"):
-        try:
-            from dem.vtk_export import export_file
+    if d["kpi_status"] == "failed":
+        raise click.ClickException(f"the run failed: {d['error']}")
 
-            paths = export_file(d["files"]["snapshots"], out_dir / "vtk", sim.model.wall_specs)
-            click.echo(f"vtk: {out_dir / 'vtk'} ({len(paths)} files)")
-        except (RuntimeError, TypeError, ValueError) as e:
-            click.echo(f"vtk export skipped: {e}", err=True)
-    if res.status == "failed":
-        raise click.ClickException(f"the run failed: {res.error}")
+
+def _option(name: str, value) -> list:
+    flag = "--" + name.replace("_", "-")
+    if name == "vtk":
+        return ["--no-vtk"]
+    if name == "out_dir":
+        return ["--out", str(value)]
+    return [flag] if value is True else [flag, str(value)]
 
 
 def _saved(output: Path, step, world: int):

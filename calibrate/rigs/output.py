@@ -18,14 +18,18 @@ log = logging.getLogger(__name__)
 
 
 class BatchOutput:
-    """Output folder of a batch; ``single=True`` puts world 0's files in the folder itself."""
+    """Output folder of a batch; ``single=True`` puts world 0's files in the folder itself;
+    ``writer`` (a :class:`dem.snapshots.SnapshotWriter`) replaces the new snapshot file."""
 
-    def __init__(self, out_dir, batch, *, snapshots: bool = True, single: bool = False):
+    def __init__(self, out_dir, batch, *, snapshots: bool = True, single: bool = False, writer=None):
         self.dir = Path(out_dir)
         self.dir.mkdir(parents=True, exist_ok=True)
         self.batch, self.single = batch, single
-        self.h5 = self.dir / "snapshots.h5" if snapshots else None
-        self.writer = SnapshotWriter(self.h5, batch.sim) if snapshots else None
+        self.h5 = self.dir / "snapshots.h5" if snapshots or writer is not None else None
+        if writer is not None:  # a writer that continues an existing file (resume)
+            self.writer = writer
+        else:
+            self.writer = SnapshotWriter(self.h5, batch.sim) if snapshots else None
 
     def close(self):
         if self.writer is not None:

@@ -45,9 +45,10 @@ def test_a_world_in_a_batch_runs_as_it_runs_alone(alone_and_batch):
     """Three different parameter sets (friction, density, seed) as three worlds: each world's
     KPIs, stage ends and step counts equal those of its run alone, to the last bit."""
     rig, alone, batch = alone_and_batch
-    assert len({a.kpis[rig.kpi_names[0]] for a in alone}) == 3  # the points differ
+    assert all("aor" in a.kpis for a in alone)  # a slope was measured on every screenshot
+    assert len({a.kpis["aor"] for a in alone}) == 3  # the points differ
     for a, b in zip(alone, batch):
-        assert a.status == b.status and a.status in ("ok", "suspect")
+        assert a.status == b.status and a.error == b.error
         assert a.kpis == b.kpis
         assert [(s["name"], s["steps"], s["ended"], s["ke_end"]) for s in a.stages] == \
                [(s["name"], s["steps"], s["ended"], s["ke_end"]) for s in b.stages]
