@@ -42,6 +42,9 @@ log = logging.getLogger(__name__)
 TEXTURE_SIGMA_PX = 3.0
 #: Floor rows whose texture is below this (luma std in [0, 1]) hold no granular material.
 MIN_TEXTURE = 0.02
+#: What to do when the floor is not textured enough for this method.
+NO_TEXTURE_ADVICE = ("if material is there (a bed of fine or dark particles such as sinter shows too little "
+                     "texture), measure it with a background plate (photo of the empty rig) or a colour screen")
 #: The floor's texture must exceed the smooth part of the ROI by this factor.
 MIN_TEXTURE_CONTRAST = 2.5
 #: Colour distance (RGB in [0, 1]) below which a band pixel matches the background.
@@ -113,7 +116,7 @@ def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
     >>> floor_texture(np.full((100, 100, 3), 255, np.uint8))
     Traceback (most recent call last):
     ...
-    imaging.errors.NoMaterialError: no textured material on the floor of the ROI (texture 0.000 of the bottom rows, 0.000 of the smooth part; material needs >= 0.02 and 2.5 x the smooth part)
+    imaging.errors.NoMaterialError: no textured material on the floor of the ROI (texture 0.000 of the bottom rows, 0.000 of the smooth part; material needs >= 0.02 and 2.5 x the smooth part); if material is there ...
     """
     rgb = as_float(image)
     height, width = rgb.shape[:2]
@@ -128,7 +131,7 @@ def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
         raise NoMaterialError(
             f"no textured material on the floor of the ROI (texture {floor:.3f} of the bottom rows, "
             f"{smooth:.3f} of the smooth part; material needs >= {MIN_TEXTURE:g} and "
-            f"{MIN_TEXTURE_CONTRAST:g} x the smooth part)"
+            f"{MIN_TEXTURE_CONTRAST:g} x the smooth part); {NO_TEXTURE_ADVICE}"
         )
     return energy, floor, smooth
 
