@@ -12,6 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 from scipy import ndimage
+from scipy.ndimage import uniform_filter1d
 
 from imaging.io import as_float
 
@@ -32,6 +33,11 @@ MAX_FLANK_RATIO = 2.0
 #: Median colour distance (RGB in [0, 1]) between the pellets along the material's outline
 #: and the background just outside it, below which the outline cannot be trusted.
 MIN_OUTLINE_CONTRAST = 0.2
+#: Columns of the window over which the top edge is taken for straight, and the largest
+#: 90th percentile of its scatter about those local lines (px): a heap or a bed of
+#: particles stays below about 3 px, background shapes joined to it reach 6 px and more.
+ROUGHNESS_WINDOW = 41
+MAX_ROUGHNESS_PX = 5.0
 #: End thirds of a ledge's band whose slopes differ in sign by more than this (deg) each.
 SIGN_CHANGE_DEG = 3.0
 
@@ -205,8 +211,42 @@ def outline_contrast(image, labels):
     return float(np.median(distance))
 
 
+def outline_roughness(material, *, window=ROUGHNESS_WINDOW):
+    """90th percentile over the columns of the top edge's scatter about its local straight line.
+
+    The top material pixel of every column is fitted by least squares over a window of
+    ``window`` columns centred on it; the scatter is the root-mean-square residual.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import MAX_ROUGHNESS_PX, outline_roughness
+    >>> yy, xx = np.mgrid[:200, :300]
+    >>> outline_roughness(yy > 50 + 0.5 * xx) < 0.5
+    True
+    >>> bumpy = (yy > 50 + 0.5 * xx) | ((xx // 30) % 2 == 1) & (yy > 20)  # blocks joined along the top
+    >>> outline_roughness(bumpy) > MAX_ROUGHNESS_PX
+    True
+    """
+    material = np.asarray(material, dtype=bool)
+    top = np.where(material.any(axis=0), material.argmax(axis=0), material.shape[0]).astype(float)
+    x = np.arange(top.size, dtype=float)
+
+    def mean(v):
+        return uniform_filter1d(v, window, mode="nearest")
+
+    mx, my = mean(x), mean(top)
+    var_x, var_y, cov = mean(x * x) - mx * mx, mean(top * top) - my * my, mean(x * top) - mx * my
+    scatter = np.sqrt(np.maximum(var_y - cov * cov / np.maximum(var_x, 1e-9), 0.0))
+    return float(np.percentile(scatter, 90))
+
+
 def outline_reasons(image, labels):
     """Reasons (list of str) why the material's outline found by texture cannot be trusted for tiles.
+
+    Pellets of the background's colour along the outline (:func:`outline_contrast`), or a
+    top edge too rough for a pile of particles (:func:`outline_roughness`: background
+    shapes taken for material).
 
     Examples
     --------
@@ -216,9 +256,16 @@ def outline_reasons(image, labels):
     >>> outline_reasons(np.full((60, 60, 3), 0.85, np.float32), labels)[0][:40]
     'the pellets have the colour of the backg'
     """
+    reasons = []
     contrast = outline_contrast(image, labels)
-    if contrast >= MIN_OUTLINE_CONTRAST:
-        return []
-    return [f"the pellets have the colour of the background behind them (outline contrast {contrast:.2f}, "
-            f"need {MIN_OUTLINE_CONTRAST:g}): the material's outline comes from texture alone and biases the "
-            "tiles along it; use a background plate, a screen or a background of another colour"]
+    if contrast < MIN_OUTLINE_CONTRAST:
+        reasons.append(f"the pellets have the colour of the background behind them (outline contrast "
+                       f"{contrast:.2f}, need {MIN_OUTLINE_CONTRAST:g}): the material's outline comes from texture "
+                       "alone and biases the tiles along it; use a background plate, a screen or a background of "
+                       "another colour")
+    roughness = outline_roughness(ndimage.binary_fill_holes(np.asarray(labels) > 0))
+    if roughness > MAX_ROUGHNESS_PX:
+        reasons.append(f"the material's top edge is too rough for a pile of particles ({roughness:.1f} px about "
+                       f"local lines, allowed {MAX_ROUGHNESS_PX:g}): background shapes were taken for material; "
+                       "use a background plate or a screen")
+    return reasons

@@ -93,6 +93,15 @@ def test_mixture_against_a_wall_of_the_pellets_colour_is_suspect():
     assert any("colour of the background" in r for r in result.reasons)
 
 
+def test_mixture_against_clutter_without_plate_is_suspect():
+    sample = mixture_image(seed=3)
+    photo = photo_like(sample, background="clutter", objects=("crest", "toe"), jpeg_quality=75, gaps=True, seed=43)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.1  # clutter taken for material: must not be ok
+    assert result.status == "suspect"
+    assert any("too rough" in r for r in result.reasons)
+
+
 def test_objects_in_front_of_a_green_screen_are_dropped():
     sample = mixture_image(seed=1)
     photo = photo_like(sample, background="green", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=41)
