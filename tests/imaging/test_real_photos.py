@@ -195,9 +195,9 @@ def test_photos_are_segmented_at_the_working_resolution():
     height, width = working_shape((4000, 6000))
     assert height * width <= WORKING_MAX_PIXELS
     assert working_shape((400, 600)) == (400, 600)
-    sample = slope_image(angle_deg=35.0, shape=(1200, 1800), mm_per_px=0.5, material="mixture", seed=9)
+    sample = slope_image(angle_deg=35.0, shape=(1000, 1400), mm_per_px=0.5, material="mixture", seed=9)
     photo = photo_like(sample, background="board", seed=10, blur=1.5)
     result = measure_aor(photo.image)
-    assert result.working_scale == pytest.approx(working_shape((1200, 1800))[1] / 1800)
+    assert result.working_scale == pytest.approx(working_shape((1000, 1400))[1] / 1400)
     assert abs(result.aor_deg - 35.0) < 1.0
-    assert result.edge_x.max() > 1700  # results in full-image pixels
+    assert result.edge_x.max() > 1300  # results in full-image pixels
