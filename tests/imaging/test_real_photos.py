@@ -66,6 +66,15 @@ def test_pellet_ledge_with_a_label_above_the_crest_is_ok_within_1_degree():
     assert result.status == "ok", result.reasons
 
 
+def test_sinter_bed_on_a_smooth_board_is_refused_with_advice_and_measured_with_a_plate():
+    sample = slope_image(angle_deg=33.0, material="sinter", seed=4)
+    photo = photo_like(sample, background="board", objects=("crest", "toe"), jpeg_quality=75, gaps=True, seed=5)
+    with pytest.raises(NoMaterialError, match="background plate"):
+        measure_aor(photo.image)
+    result = measure_aor(photo.image, plate=photo.plate)
+    assert abs(result.aor_deg - 33.0) < 1.0 and result.status == "ok"
+
+
 def test_mixture_photo_without_plate_rsd_within_0_01():
     sample = mixture_image(seed=0)
     photo = photo_like(sample, background="board", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=40)
@@ -82,6 +91,15 @@ def test_mixture_against_a_wall_of_the_pellets_colour_is_suspect():
     assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.01  # the outline is off: must not be ok
     assert result.status == "suspect"
     assert any("colour of the background" in r for r in result.reasons)
+
+
+def test_mixture_against_clutter_without_plate_is_suspect():
+    sample = mixture_image(seed=3)
+    photo = photo_like(sample, background="clutter", objects=("crest", "toe"), jpeg_quality=75, gaps=True, seed=43)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.1  # clutter taken for material: must not be ok
+    assert result.status == "suspect"
+    assert any("too rough" in r for r in result.reasons)
 
 
 def test_objects_in_front_of_a_green_screen_are_dropped():
@@ -177,9 +195,9 @@ def test_photos_are_segmented_at_the_working_resolution():
     height, width = working_shape((4000, 6000))
     assert height * width <= WORKING_MAX_PIXELS
     assert working_shape((400, 600)) == (400, 600)
-    sample = slope_image(angle_deg=35.0, shape=(1200, 1800), mm_per_px=0.5, material="mixture", seed=9)
+    sample = slope_image(angle_deg=35.0, shape=(1000, 1400), mm_per_px=0.5, material="mixture", seed=9)
     photo = photo_like(sample, background="board", seed=10, blur=1.5)
     result = measure_aor(photo.image)
-    assert result.working_scale == pytest.approx(working_shape((1200, 1800))[1] / 1800)
+    assert result.working_scale == pytest.approx(working_shape((1000, 1400))[1] / 1400)
     assert abs(result.aor_deg - 35.0) < 1.0
-    assert result.edge_x.max() > 1700  # results in full-image pixels
+    assert result.edge_x.max() > 1300  # results in full-image pixels
