@@ -223,7 +223,8 @@ class PairList:
     history aside, count each owner's partners, scan the counts, write the length into
     ``status[TOTAL]`` and, if it exceeds the capacity, set ``status[OVERFLOW]``; the fill
     pass is skipped on the device when the list does not fit. The list is then not usable
-    until :meth:`recover`, which lists again from the copies of the old list and history. Where the launch policy runs threads in order (the CPU,
+    until :meth:`recover`, which lists again from the copies of the old list and history.
+    Where the launch policy runs threads in order (the CPU,
     :attr:`dem.launch.LaunchCache.serial`), counting and listing are one pass at a running
     cursor, which gives the same offsets as the scan and writes only the slots that fit.
 
@@ -238,9 +239,11 @@ class PairList:
     ``check=False``; the kernels of the steps after it read ``status[OVERFLOW]`` (like the
     health flags) and do nothing once it is set, so the graph's remaining steps are void.
     The host reads the status once per graph launch; on an overflow it calls
-    :meth:`recover` on the state of the step that overflowed, clears the launch
-    recordings, re-captures the graph (the arrays were replaced, so their pointers changed),
-    and runs the remaining steps. Without an overflow no array is ever replaced.
+    :meth:`recover` on the state of the step that overflowed (the graph should record that
+    step next to the flag, since the two states alternate), clears the launch recordings,
+    re-captures the graph (the arrays were replaced, so their pointers changed), and runs the
+    remaining steps. Without an overflow no array is ever replaced. (On CUDA the sort and
+    the scan inside the rebuild take temporary storage: capture needs Warp's mempool.)
 
     Parameters
     ----------
