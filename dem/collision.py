@@ -323,10 +323,6 @@ class PairList:
         """Pairs in the list (a read from the device)."""
         return int(self.status.numpy()[0])
 
-    def arrays(self) -> dict:
-        """Every device array of the list, by name (for checks that nothing was reallocated)."""
-        return {k: v for k, v in vars(self).items() if isinstance(v, wp.array)}
-
     def rebuild(self, state, check: bool = True) -> bool:
         """Rebuild the list from ``state``'s sphere positions and remap its pair history.
 
