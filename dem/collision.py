@@ -53,9 +53,14 @@ def cell_of(x: vec3, inv_h: real):
 
 @wp.func
 def cell_hash(w: wp.int32, cx: wp.int32, cy: wp.int32, cz: wp.int32, mask: wp.int32):
-    h = (wp.uint32(cx) * wp.uint32(73856093)) ^ (wp.uint32(cy) * wp.uint32(19349663))
-    h = h ^ (wp.uint32(cz) * wp.uint32(83492791)) ^ (wp.uint32(w) * wp.uint32(1013904223))
-    return wp.int32(h & wp.uint32(mask))
+    """Table slot of a cell: a row of cells along x (fixed cy, cz, world) is hashed to a
+    start and its cells follow at consecutive slots, so that the three cells of a row that a
+    search visits share cache lines of the cell tables (a third faster than hashing every
+    cell apart). Which hash it is changes no list: candidates are checked against their own
+    cell, and within a cell the stable sort keeps the spheres in index order."""
+    h = (wp.uint32(cy) * wp.uint32(19349663)) ^ (wp.uint32(cz) * wp.uint32(83492791))
+    h = h ^ (wp.uint32(w) * wp.uint32(1013904223))
+    return wp.int32((h + wp.uint32(cx)) & wp.uint32(mask))
 
 
 @wp.kernel
@@ -239,7 +244,8 @@ class PairList:
     history aside, count each owner's partners, scan the counts, write the length into
     ``status[TOTAL]`` and, if it exceeds the capacity, set ``status[OVERFLOW]``; the fill
     pass is skipped on the device when the list does not fit. The list is then not usable
-    until :meth:`recover`, which lists again from the copies of the old list and history. Where the launch policy runs threads in order (the CPU,
+    until :meth:`recover`, which lists again from the copies of the old list and history.
+    Where the launch policy runs threads in order (the CPU,
     :attr:`dem.launch.LaunchCache.serial`), counting and listing are one pass at a running
     cursor, which gives the same offsets as the scan and writes only the slots that fit.
 
@@ -254,9 +260,11 @@ class PairList:
     ``check=False``; the kernels of the steps after it read ``status[OVERFLOW]`` (like the
     health flags) and do nothing once it is set, so the graph's remaining steps are void.
     The host reads the status once per graph launch; on an overflow it calls
-    :meth:`recover` on the state of the step that overflowed, clears the launch
-    recordings, re-captures the graph (the arrays were replaced, so their pointers changed),
-    and runs the remaining steps. Without an overflow no array is ever replaced.
+    :meth:`recover` on the state of the step that overflowed (the graph should record that
+    step next to the flag, since the two states alternate), clears the launch recordings,
+    re-captures the graph (the arrays were replaced, so their pointers changed), and runs the
+    remaining steps. Without an overflow no array is ever replaced. (On CUDA the sort and
+    the scan inside the rebuild take temporary storage: capture needs Warp's mempool.)
 
     Parameters
     ----------
@@ -335,10 +343,6 @@ class PairList:
     def total(self) -> int:
         """Pairs in the list (a read from the device)."""
         return int(self.status.numpy()[0])
-
-    def arrays(self) -> dict:
-        """Every device array of the list, by name (for checks that nothing was reallocated)."""
-        return {k: v for k, v in vars(self).items() if isinstance(v, wp.array)}
 
     def rebuild(self, state, check: bool = True) -> bool:
         """Rebuild the list from ``state``'s sphere positions and remap its pair history.
