@@ -24,6 +24,7 @@ import warp as wp
 
 from calibrate.rigs import get_rig
 from calibrate.rigs.batch import base_config, build_batch, drive
+from dem.devices import init_warp
 
 RIGS = ("bulk_density", "ledge", "bin", "bin_mixture")
 
@@ -39,8 +40,7 @@ def main():
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING)
-    wp.config.quiet = True
-    wp.init()
+    init_warp(a.device)
     for name in a.rigs.split(","):
         rig = get_rig(name)
         cfg = base_config(rig, coarse=a.coarse)

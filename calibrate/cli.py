@@ -12,7 +12,10 @@ from .rigs.cli import register
 @click.option("-v", "--verbose", is_flag=True, help="Log progress details.")
 def main(verbose):
     """segcal calibration."""
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    level = logging.INFO if verbose else logging.WARNING
+    logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
+    for h in logging.getLogger().handlers:  # run.log lowers the package loggers to INFO; the console keeps its level
+        h.setLevel(level)
 
 
 register(main)

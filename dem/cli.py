@@ -41,33 +41,12 @@ def main(verbose):
 
 
 def _device(value: str) -> str:
-    import warp as wp
+    from .devices import check_device
 
-    from . import precision  # noqa: F401  (quiets Warp's banner before it initialises)
-
-    if value == "cpu":
-        _init_without_cuda_warning(wp)
-    wp.init()
-    allowed = ["cpu"] + [d.alias for d in wp.get_cuda_devices()]
-    if value not in allowed:
-        raise click.BadParameter(f"{value!r} is not available here; choose one of {allowed}", param_hint="--device")
-    return value
-
-
-def _init_without_cuda_warning(wp):
-    """Initialise Warp with its native stderr silenced: a CPU run needs no CUDA driver, so
-    Warp's "could not find or load the NVIDIA CUDA driver" is noise there."""
-    import os
-
-    sys.stderr.flush()
-    saved = os.dup(2)
     try:
-        with open(os.devnull, "w") as null:
-            os.dup2(null.fileno(), 2)
-            wp.init()
-    finally:
-        os.dup2(saved, 2)
-        os.close(saved)
+        return check_device(value)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--device") from None
 
 
 def _is_rig_scene(path: Path) -> bool:

@@ -206,22 +206,27 @@ def _measure(path, image, func):
               help="Fit band lo,hi as fractions of the slope height (toe 0, crest 1).")
 @click.option("--threshold", type=float, callback=_fraction, default=None, help="Material threshold override.")
 @click.option("--overlay/--no-overlay", default=True, show_default=True, help="Write overlay PNGs.")
+@click.option("--grain-mm", type=click.FloatRange(min=0, min_open=True), default=None,
+              help="Typical particle diameter, mm (needs the scale): the fit may scatter by half of it.")
 def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose,
-        kind, band, threshold, overlay):
+        kind, band, threshold, overlay, grain_mm):
     """Angle of repose of every image in PATH, a folder or one image (aor.csv, summary.json, *_aor.png)."""
     run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
+    if grain_mm is not None and run.mm_per_px is None:
+        raise click.UsageError("--grain-mm needs the pixel scale (--mm-per-px or --scale-points)")
     rows = []
     for path, image, error in run.each("aor"):
         result = None
         if error is None:
             result, error = _measure(path, image, lambda img: measure_aor(
                 img, kind=kind, roi=run.roi, band=band, background=background, plate=run.plate,
-                key_colour=key_colour, tolerance=tolerance, threshold=threshold, mm_per_px=run.mm_per_px))
+                key_colour=key_colour, tolerance=tolerance, threshold=threshold, mm_per_px=run.mm_per_px,
+                grain_mm=grain_mm))
         rows.append(aor_row(path.name, result, error))
         if result is not None and overlay:
             write_image(run.out / f"{path.stem}_aor.png", draw_aor(image, result, roi=run.roi))
     write_csv(run.out / "aor.csv", rows, AOR_COLUMNS)
-    settings = {"command": "aor", "kind": kind, "band": list(band), "background": background,
+    settings = {"command": "aor", "kind": kind, "band": list(band), "background": background, "grain_mm": grain_mm,
                 "roi": None if run.roi is None else run.roi.as_text(), "mm_per_px": run.mm_per_px,
                 "plate": None if run.plate_path is None else run.plate_path.name}
     write_summary(run.out / "summary.json", folder_summary(rows, AOR_METRICS, settings=settings))

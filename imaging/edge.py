@@ -89,6 +89,7 @@ class AorResult:
     background_method: str | None = None
     working_scale: float = 1.0
     outline: tuple = field(default=(), repr=False)
+    grain_mm: float | None = None
 
     def shifted(self, dx, dy):
         """The result in a frame moved by (-dx, -dy), e.g. from ROI to full-image pixels."""
@@ -113,7 +114,7 @@ class AorResult:
         from imaging.reproduce import reproduce_command
 
         return reproduce_command(self.kind, path, roi=self.roi, mm_per_px=self.mm_per_px,
-                                 background=self.background or "auto", band=self.band)
+                                 background=self.background or "auto", band=self.band, grain_mm=self.grain_mm)
 
 
 def top_edge(mask):

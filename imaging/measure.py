@@ -115,7 +115,7 @@ def _status(reasons):
 
 
 def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background="auto", plate=None,
-                key_colour=GREEN, tolerance=None, threshold=None, min_size=64, mm_per_px=None):
+                key_colour=GREEN, tolerance=None, threshold=None, min_size=64, mm_per_px=None, grain_mm=None):
     """Angle of repose of one image.
 
     Parameters
@@ -138,6 +138,10 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     mm_per_px : float, optional
         Pixel scale; not needed for an angle, recorded in the result (and in its
         :meth:`~imaging.AorResult.reproduce_command`).
+    grain_mm : float, optional
+        Typical particle diameter (mm; needs ``mm_per_px``): the edge of a pile of coarse
+        particles is rough, so the scatter the quality gate allows about the fitted line
+        is at least half of it (see :func:`imaging.quality.aor_reasons`).
 
     Returns
     -------
@@ -160,13 +164,17 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     (True, 'ok')
     """
     scale = None if mm_per_px is None else check_mm_per_px(mm_per_px)
+    if grain_mm is not None and (scale is None or not (np.isfinite(grain_mm) and grain_mm > 0)):
+        raise ValueError(f"grain_mm = {grain_mm!r} needs a pixel scale (mm_per_px) and a particle diameter > 0 mm")
     seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
                      tolerance=tolerance, threshold=threshold, min_size=min_size)
     material = seg.full(seg.material)
     result: AorResult = angle_of_repose(material, kind=kind, band=band)
-    status, reasons = _status(aor_reasons(result, material))
+    grain_px = None if grain_mm is None else float(grain_mm) / scale
+    status, reasons = _status(aor_reasons(result, material, grain_px=grain_px))
     result = replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, background=background,
-                     background_method=seg.method, working_scale=seg.scale, outline=seg.outline())
+                     background_method=seg.method, working_scale=seg.scale, outline=seg.outline(),
+                     grain_mm=None if grain_mm is None else float(grain_mm))
     return result if roi is None else result.shifted(roi.x0, roi.y0)
 
 

@@ -28,6 +28,9 @@ MIN_COLUMN_COVERAGE = 0.4
 MIN_RISE_PX = 10.0
 #: Largest robust scatter (MAD scale) of the edge about a fit, px and share of the band's height.
 MAX_RESIDUAL = (3.0, 0.03)
+#: A granular edge is as rough as its particles: given their typical diameter, the scatter
+#: allowed about a fit is at least this share of it.
+GRAIN_ROUGHNESS = 0.5
 #: Heap flanks disagree wildly when the steeper is more than this times the shallower.
 MAX_FLANK_RATIO = 2.0
 #: Median colour distance (RGB in [0, 1]) between the pellets along the material's outline
@@ -62,14 +65,14 @@ def material_reasons(material):
     return []
 
 
-def _fit_reasons(fit, edge_x, edge_y, name):
+def _fit_reasons(fit, edge_x, edge_y, name, grain_px=None):
     reasons = []
     lo_y, hi_y = fit.band_y_px
     if hi_y - lo_y < MIN_RISE_PX * (fit.band[1] - fit.band[0]):
         reasons.append(f"{name}: the slope is only {(hi_y - lo_y) / (fit.band[1] - fit.band[0]):.0f} px high "
                        f"(need {MIN_RISE_PX:g})")
         return reasons
-    limit = max(MAX_RESIDUAL[0], MAX_RESIDUAL[1] * (hi_y - lo_y))
+    limit = max(MAX_RESIDUAL[0], MAX_RESIDUAL[1] * (hi_y - lo_y), GRAIN_ROUGHNESS * (grain_px or 0.0))
     if fit.residual_px > limit:
         reasons.append(f"{name}: the edge scatters {fit.residual_px:.1f} px about the fitted line (allowed "
                        f"{limit:.1f} px): it is not one straight slope (an object joined to the material?)")
@@ -108,7 +111,7 @@ def _sign_change(fit, edge_x, edge_y):
     return []
 
 
-def aor_reasons(result, material):
+def aor_reasons(result, material, *, grain_px=None):
     """Reasons (list of str) why an angle of repose cannot be trusted; empty when it can.
 
     Parameters
@@ -117,6 +120,9 @@ def aor_reasons(result, material):
         In the frame of ``material`` (the ROI).
     material : ndarray of bool
         The material mask it was measured on.
+    grain_px : float, optional
+        Typical particle diameter in pixels: the edge of a pile of particles that large
+        scatters about its fitted line by up to :data:`GRAIN_ROUGHNESS` of it.
 
     Examples
     --------
@@ -140,7 +146,7 @@ def aor_reasons(result, material):
                        "or background was taken for material")
     names = ("slope",) if len(result.fits) == 1 else ("left flank", "right flank")
     for fit, name in zip(result.fits, names):
-        reasons += _fit_reasons(fit, x, y, name)
+        reasons += _fit_reasons(fit, x, y, name, grain_px)
     if result.kind == "ledge":
         reasons += _sign_change(result.fits[0], x, y)
     else:

@@ -24,7 +24,7 @@ def _number(value):
 
 def reproduce_command(kind, path, *, roi=None, mm_per_px=None, background="auto", band=DEFAULT_BAND,
                       tile_mm=DEFAULT_TILE_MM, origin_mm=(0.0, 0.0), min_occupancy=DEFAULT_MIN_OCCUPANCY,
-                      ddof=DEFAULT_DDOF, plate=None):
+                      ddof=DEFAULT_DDOF, plate=None, grain_mm=None):
     """The ``imaging`` CLI line that measures the image at ``path`` as given.
 
     Parameters
@@ -45,6 +45,8 @@ def reproduce_command(kind, path, *, roi=None, mm_per_px=None, background="auto"
         Tile grid of ``"rsd"``.
     plate : str or pathlib.Path, optional
         Background plate file.
+    grain_mm : float, optional
+        Typical particle diameter of ``"ledge"``/``"heap"`` (see :func:`imaging.measure_aor`).
 
     Returns
     -------
@@ -81,6 +83,8 @@ def reproduce_command(kind, path, *, roi=None, mm_per_px=None, background="auto"
     words += ["--background", background]
     if kind != "rsd" and mm_per_px is not None:
         words += ["--mm-per-px", _number(mm_per_px)]
+    if kind != "rsd" and grain_mm is not None:
+        words += ["--grain-mm", _number(grain_mm)]
     if plate is not None:
         words += ["--plate", str(plate)]
     return " ".join(shlex.quote(w) for w in words)

@@ -39,8 +39,9 @@ class WorldResult:
     params : the rig's Params
     status : {"ok", "suspect", "failed"}
         "ok": every KPI measured and every stage ended on its criterion; "suspect": KPIs
-        measured but a stage ended on its time cap with the material still moving, or the
-        mass balance does not close (``warnings`` says which); "failed": the world
+        measured but a stage ended on its time cap with the material still moving, the
+        image measurement did not pass imaging's quality gates, or the mass balance does
+        not close (``warnings`` says which); "failed": the world
         diverged or a KPI could not be measured (``error`` says why).
     kpis : dict
         ``{name: value}`` for the rig's ``kpi_names`` (deg, kg/m^3, dimensionless).
@@ -181,8 +182,11 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
                 res.warnings.append(f"stage {r.name} {r.note}")
         if not details["mass_balance"]["balanced"]:
             res.warnings.append("the mass balance does not close (inserted != inside + removed + struck)")
+        doubted = [f"{key}: {'; '.join(v.get('reasons') or [v['status']])}"
+                   for key, v in details["measurement"].items() if isinstance(v, dict) and v.get("status", "ok") != "ok"]
+        res.warnings += [f"the screenshot's {d} (imaging's quality gates)" for d in doubted]
         moving = any(r.ended == "time cap" and r.ke_end >= wc.stages.ke_threshold for r in run.records)
-        if res.status == "ok" and (moving or not details["mass_balance"]["balanced"]):
+        if res.status == "ok" and (moving or doubted or not details["mass_balance"]["balanced"]):
             res.status = "suspect"
         out.append(res)
     return out

@@ -18,15 +18,12 @@ def register(group):
 
 
 def _device(value: str) -> str:
-    import warp as wp
+    from dem.devices import check_device
 
-    from dem import precision  # noqa: F401  (quiets Warp's banner before it initialises)
-
-    wp.init()
-    allowed = ["cpu"] + [d.alias for d in wp.get_cuda_devices()]
-    if value not in allowed:
-        raise click.BadParameter(f"{value!r} is not available here; choose one of {allowed}", param_hint="--device")
-    return value
+    try:
+        return check_device(value)
+    except ValueError as e:
+        raise click.BadParameter(str(e), param_hint="--device") from None
 
 
 def _fmt(v, spec=".2f"):
@@ -46,6 +43,9 @@ def echo_kpis(kpis: dict, measurement: dict | None = None):
         click.echo(f"RSD: pellet {_fmt(kpis['rsd_pellet'], '.3f')}, sinter {_fmt(kpis['rsd_sinter'], '.3f')}")
     for k, v in ((measurement or {}).get("errors") or {}).items():
         click.echo(f"{k}: not measured ({v})")
+    for m in (measurement or {}).values():
+        if isinstance(m, dict) and m.get("command"):
+            click.echo(f"reproduce: {m['command']}")
 
 
 @click.command()

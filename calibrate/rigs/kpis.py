@@ -111,15 +111,19 @@ def aor_from_positions(sphere_x, radii, cam, s_range, *, kind="ledge", band=BAND
     return dict(aor_deg=0.5 * (left + right), aor_left_deg=left, aor_right_deg=right)
 
 
-def measure_image(image, cam, s_range, *, kind, band=BAND) -> dict:
-    """AoR (deg) of a screenshot by :func:`imaging.measure_aor` inside the ROI ``s_range``."""
+def measure_image(image, cam, s_range, *, kind, band=BAND, grain_mm=None) -> dict:
+    """AoR (deg) of a screenshot by :func:`imaging.measure_aor` inside the ROI ``s_range``;
+    ``grain_mm``, the particles' typical diameter, sets how rough an edge may be."""
     from imaging import measure_aor
 
     roi = roi_pixels(cam, s_range)
-    res = measure_aor(image, kind=kind, roi=roi, band=band, background="exact")
+    res = measure_aor(image, kind=kind, roi=roi, band=band, background="exact", mm_per_px=cam.mm_per_px,
+                      grain_mm=grain_mm)
     return dict(aor_deg=float(res.aor_deg), aor_left_deg=float(res.aor_left_deg), aor_right_deg=float(res.aor_right_deg),
-                residual_px=float(res.residual_px), roi=[roi.x0, roi.y0, roi.x1, roi.y1], band=list(band),
-                background="exact", mm_per_px=cam.mm_per_px, status=str(getattr(res, "status", "ok")))
+                residual_px=float(res.residual_px), status=str(res.status),
+                reasons=list(res.reasons),
+                settings=dict(kind=kind, roi=[roi.x0, roi.y0, roi.x1, roi.y1], band=list(band), background="exact",
+                              mm_per_px=cam.mm_per_px, grain_mm=grain_mm))
 
 
 def measure_rsd_image(image, cam, s_range, *, origin_world, tile, min_occupancy) -> dict:
@@ -128,11 +132,29 @@ def measure_rsd_image(image, cam, s_range, *, origin_world, tile, min_occupancy)
     from imaging import measure_rsd
 
     col, row = cam.pixel_of(np.asarray(origin_world, float))
-    res = measure_rsd(image, mm_per_px=cam.mm_per_px, roi=roi_pixels(cam, s_range), tile_mm=tile * 1000.0,
-                      origin_mm=(col * cam.mm_per_px, row * cam.mm_per_px), min_occupancy=min_occupancy,
-                      background="exact")
+    roi = roi_pixels(cam, s_range)
+    origin = (float(col * cam.mm_per_px), float(row * cam.mm_per_px))
+    res = measure_rsd(image, mm_per_px=cam.mm_per_px, roi=roi, tile_mm=tile * 1000.0, origin_mm=origin,
+                      min_occupancy=min_occupancy, background="exact")
     return dict(rsd_pellet=float(res.rsd_pellet), rsd_sinter=float(res.rsd_sinter), lacey=float(res.lacey),
-                tiles_kept=int(getattr(res, "tiles_kept", -1)))
+                tiles_kept=int(getattr(res, "tiles_kept", -1)), status=str(res.status),
+                settings=dict(kind="rsd", roi=[roi.x0, roi.y0, roi.x1, roi.y1], tile_mm=tile * 1000.0,
+                              origin_mm=list(origin), min_occupancy=min_occupancy, background="exact",
+                              mm_per_px=cam.mm_per_px))
+
+
+def reproduce(settings: dict, path) -> str:
+    """The ``imaging`` command line that measures the saved screenshot ``path`` as the rig
+    did (``settings`` from :func:`measure_image` or :func:`measure_rsd_image`)."""
+    from imaging import Roi, reproduce_command
+
+    s = dict(settings)
+    kind = s.pop("kind")
+    s["roi"] = Roi(*s["roi"])
+    for key in ("band", "origin_mm"):
+        if key in s:
+            s[key] = tuple(s[key])
+    return reproduce_command(kind, path, **s)
 
 
 def measure_slope(image, spheres, setup, kind: str) -> dict:
@@ -141,7 +163,7 @@ def measure_slope(image, spheres, setup, kind: str) -> dict:
     ``image``. A measurement that fails gives no KPI and its reason under ``errors``."""
     out, errors = {}, {}
     try:
-        img = measure_image(image, setup.camera, setup.s_range, kind=kind)
+        img = measure_image(image, setup.camera, setup.s_range, kind=kind, grain_mm=grain_mm(setup))
         out["aor"] = img["aor_deg"]
         if kind == "heap":
             out["aor_left"], out["aor_right"] = img["aor_left_deg"], img["aor_right_deg"]
@@ -158,3 +180,9 @@ def measure_slope(image, spheres, setup, kind: str) -> dict:
     if errors:
         out["errors"] = errors
     return out
+
+
+def grain_mm(setup) -> float | None:
+    """Median diameter (mm) of the bounding spheres of a world's particles."""
+    r = [p.pool.bound_radius for p in setup.pourers if len(p.pool.bound_radius)]
+    return float(np.median(np.concatenate(r)) * 2000.0) if r else None

@@ -14,6 +14,8 @@ import h5py
 
 from dem.snapshots import SnapshotWriter
 
+from .kpis import reproduce
+
 log = logging.getLogger(__name__)
 
 
@@ -40,8 +42,9 @@ class BatchOutput:
         return self.dir if self.single else self.dir / f"world_{k:03d}"
 
     def write_worlds(self, results) -> list:
-        """``screenshot.png`` and ``result.json`` of every world; the results also under
-        ``/rig`` of the snapshot file."""
+        """``screenshot.png`` and ``result.json`` of every world (each image measurement with
+        the ``imaging`` command that reproduces it from the saved screenshot); the results
+        also under ``/rig`` of the snapshot file."""
         from imaging import write_image
 
         docs = []
@@ -54,6 +57,9 @@ class BatchOutput:
                 png = d / "screenshot.png"
                 write_image(png, res.image)
                 files["screenshot"] = str(png)
+                for m in (doc.get("measurement") or {}).values():
+                    if isinstance(m, dict) and "settings" in m:
+                        m["command"] = reproduce(m["settings"], png)
             doc["files"] = files
             (d / "result.json").write_text(json.dumps(doc, indent=1))
             docs.append(doc)

@@ -166,3 +166,15 @@ def test_cli_rig_render_measure_saved_output(device, tmp_path):
     assert g.exit_code == 0 and (out / f"render_{step:08d}.png").exists()
     d = CliRunner().invoke(dem_main, ["run", f"{SCENES}/ledge.toml", "--out", str(tmp_path / "x")])
     assert d.exit_code != 0 and "calibrate rig" in d.output
+    # the printed imaging command measures the saved screenshot to the same angle
+    import shlex
+
+    from imaging.cli import main as imaging_main
+
+    cmd = res["measurement"]["image"]["command"]
+    assert f"reproduce: {cmd}" in r.output
+    args = shlex.split(cmd)[1:] + ["--out", str(tmp_path / "again-aor")]
+    i = CliRunner().invoke(imaging_main, args)
+    assert i.exit_code == 0, i.output
+    summary = json.loads((tmp_path / "again-aor" / "summary.json").read_text())
+    assert summary["metrics"]["aor_deg"]["mean"] == pytest.approx(res["kpis"]["aor"], abs=1e-9)
