@@ -44,7 +44,7 @@ def _total_time(runs) -> float:
 
 
 def run_rig_folder(scene_path, *, device="cpu", out_dir, mode="new", coarse=None, seed=None, vtk=True,
-                   time_limit_s=None, progress_interval_s=5.0, terminal=None, argv=None) -> dict:
+                   time_limit_s=None, progress_interval_s=5.0, terminal=None, argv=None, on_check=None) -> dict:
     """Run a rig scene file into ``out_dir``; returns the document written to ``result.json``.
 
     Parameters
@@ -66,6 +66,8 @@ def run_rig_folder(scene_path, *, device="cpu", out_dir, mode="new", coarse=None
         Force the progress display (default: whether stdout is a terminal).
     argv : list of str, optional
         The command line for provenance and the continue hint.
+    on_check : callable, optional
+        ``on_check(driver)`` after every stage check (a :class:`~calibrate.rigs.stages.BatchDriver`).
 
     Raises
     ------
@@ -127,9 +129,12 @@ def run_rig_folder(scene_path, *, device="cpu", out_dir, mode="new", coarse=None
         return d
 
     with runfolder.StopControl(time_limit_s) as stop:
-        driver = BatchDriver(sim, runs, out.writer, cfg.output_interval,
-                             progress=lambda d: progress.update(sim.state.time, sim.state.step,
-                                                                lambda: progress_figures(sim)),
+        def checked(d):
+            progress.update(sim.state.time, sim.state.step, lambda: progress_figures(sim))
+            if on_check is not None:
+                on_check(d)
+
+        driver = BatchDriver(sim, runs, out.writer, cfg.output_interval, progress=checked,
                              stop=lambda: stop.reason is not None)
         try:
             if stored is None:

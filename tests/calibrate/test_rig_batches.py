@@ -140,12 +140,14 @@ def test_restart_mid_stage_with_a_moving_wall_is_exact(rig_name, stage, after, t
 
 
 def test_restart_in_float32_is_exact(tmp_path):
-    """The same restart mid-drain of the ledge with the engine in float32 (a fresh process:
-    the precision is read at import)."""
+    """The same restarts (mid-drain of the ledge, mid-tilt of the bin) with the engine in
+    float32 (a fresh process: the precision is read at import)."""
     code = (
         "import sys, pathlib; sys.path.insert(0, 'tests/calibrate'); import test_rig_batches as t; "
-        "import dem.precision as p; assert p.PRECISION == 'float32'; "
-        "t.test_restart_mid_stage_with_a_moving_wall_is_exact('ledge', 'drain', 0.3, pathlib.Path(sys.argv[1]))"
+        "import dem.precision as p; assert p.PRECISION == 'float32'; d = pathlib.Path(sys.argv[1]); "
+        "(d / 'ledge').mkdir(); (d / 'bin').mkdir(); "
+        "t.test_restart_mid_stage_with_a_moving_wall_is_exact('ledge', 'drain', 0.3, d / 'ledge'); "
+        "t.test_restart_mid_stage_with_a_moving_wall_is_exact('bin', 'tilt', 0.5, d / 'bin')"
     )
     env = dict(os.environ, SEGCAL_DEM_PRECISION="float32")
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path)], cwd=ROOT, env=env, capture_output=True, text=True,

@@ -3,6 +3,8 @@ a run stopped by its time limit and resumed ending with the same result as an
 uninterrupted run, run.log and provenance, `calibrate measure` naming a partial run."""
 
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -65,3 +67,31 @@ def test_stopped_by_its_time_limit_then_resumed_ends_as_the_uninterrupted_run(un
     assert opts["rig"] == "ledge" and opts["coarse"] == 4.0 and opts["params"]["sliding"] == 0.5
     r = _rig(out, "--resume")
     assert r.exit_code == 0 and "nothing to resume" in r.output
+
+
+def test_sigint_while_the_door_lifts_then_resume_ends_as_the_uninterrupted_run(uninterrupted, tmp_path):
+    """A real SIGINT 0.1 s into the drain (the door still lifting): a partial result and a
+    snapshot with the stage progress; `calibrate rig --resume` ends with the uninterrupted
+    run's final state and KPIs, to the last bit."""
+    from calibrate.rigs.rundir import run_rig_folder
+
+    full_dir, full = uninterrupted
+    out = tmp_path / "run"
+    sent = []
+
+    def interrupt(driver):
+        w = driver.worlds[0]
+        if not sent and w.running and w.stages[w.index].name == "drain" and w.t_in(driver) > 0.1:
+            sent.append(driver.sim.state.step)
+            os.kill(os.getpid(), signal.SIGINT)
+
+    d = run_rig_folder(SCENE, out_dir=out, coarse=4.0, vtk=False, on_check=interrupt,
+                       argv=["calibrate", "rig", SCENE, "--out", str(out), *ARGS])
+    assert d["status"] == "partial" and d["stopped_by"] == "SIGINT" and d["steps"] == sent[0]
+    assert d["continue_with"].endswith("--resume")
+    r = _rig(out, "--resume")
+    assert r.exit_code == 0, r.output
+    done = json.loads((out / "result.json").read_text())
+    assert done["kpis"] == full["kpis"] and done["steps"] == full["steps"]
+    a, b = read_snapshot(full_dir / "snapshots.h5"), read_snapshot(out / "snapshots.h5")
+    assert np.array_equal(a["body_x"], b["body_x"]) and np.array_equal(a["body_v"], b["body_v"])
