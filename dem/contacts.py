@@ -388,6 +388,7 @@ def _contacts_with_wall(
 def wall_candidates(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls, hist: WallHistory, skin: real,
     dt: real, opt: ContactOptions, loads: Loads, cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32),
+    ctl: Prescribed,
 ):
     """Walls of its world within radius + skin of each sphere (at their current pose;
     :func:`wall_drift_flag` renews the lists before a moving wall has gone half the skin);
@@ -400,6 +401,8 @@ def wall_candidates(
     if kin.body_active[sp.body[s]] != 0:
         for k in range(k0, k0 + wa.world_count[world]):
             near = int(0)
+            if ctl.wall_enabled[k] == 0:
+                continue  # taken out of the run
             if wa.moving[k] != 0 and wa.extent[k] < real(0.0) and wa.rot_count[k] > 0:
                 near = 1  # a turning unbounded plane: no travel bound, always a candidate
             else:
@@ -418,17 +421,18 @@ def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
     near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32),
-    ncand: wp.array(dtype=wp.int32), frozen: wp.array(dtype=wp.int32), capacity: int, chunk: int,
+    ncand: wp.array(dtype=wp.int32), ctl: Prescribed, capacity: int, chunk: int,
 ):
     """Wall contacts of the spheres listed in ``near`` (those with nearby walls); launched
     over the list's ``capacity``, the threads past ``near_count[0]`` do nothing. Spheres of
-    frozen worlds keep their wall history and exert nothing."""
+    frozen worlds keep their wall history and exert nothing; walls taken out of the run
+    (``ctl.wall_enabled``) are in no candidate list and skipped when every wall is checked."""
     first = wp.tid() * chunk
     for m in range(first, wp.min(first + chunk, wp.min(near_count[0], capacity))):
         s = near[m]
         nc = ncand[s]
         nslot = int(0)
-        if frozen[sp.world[s]] != 0:
+        if ctl.world_frozen[sp.world[s]] != 0:
             nslot = hist_in.count[s]
             for q in range(s * MAXWC, s * MAXWC + nslot):
                 hist_out.wall[q] = hist_in.wall[q]
@@ -445,8 +449,9 @@ def wall_forces(
                 world = sp.world[s]
                 k0 = wa.world_start[world]
                 for k in range(k0, k0 + wa.world_count[world]):
-                    nslot = _contacts_with_wall(s, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt,
-                                                loads)
+                    if ctl.wall_enabled[k] != 0:
+                        nslot = _contacts_with_wall(s, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt,
+                                                    opt, loads)
         hist_out.count[s] = wp.min(nslot, MAXWC)
 
 

@@ -3,7 +3,7 @@
 The model is static; the state holds what the solver integrates. What a script or a
 stage decides during a run lives here: the step at which each wall's motion schedule
 starts (a door lifted when the fill has settled), whether a held motion is still
-waiting, and which worlds are frozen (a world whose stages are done keeps its state and
+waiting, which walls are still in the run (LIGGGHTS's ``unfix``), and which worlds are frozen (a world whose stages are done keeps its state and
 costs next to nothing while the others go on). Snapshots save it with the state, so a
 restart is exact whatever moved.
 
@@ -50,6 +50,7 @@ class Control:
         p.wall_held = wp.array(np.concatenate([held, np.zeros(1, np.int32)])[:max(model.n_walls, 1)], dtype=wp.int32,
                                device=dev)
         p.world_frozen = wp.zeros(max(model.n_worlds, 1), dtype=wp.int32, device=dev)
+        p.wall_enabled = wp.ones(max(model.n_walls, 1), dtype=wp.int32, device=dev)
         self.arrays = p
 
     def _wall_index(self, wall_id: int) -> int:
@@ -67,6 +68,13 @@ class Control:
                              "build it with Motion(..., held=True) to start it during the run")
         self._set(self.arrays.wall_start, k, int(step))
         self._set(self.arrays.wall_held, k, 0)
+
+    def set_wall_enabled(self, wall_id: int, enabled: bool):
+        """Take wall ``wall_id`` (the builder's id) out of the run, or put it back."""
+        self._set(self.arrays.wall_enabled, self._wall_index(wall_id), 1 if enabled else 0)
+
+    def wall_enabled(self, wall_id: int) -> bool:
+        return int(self.arrays.wall_enabled.numpy()[self._wall_index(wall_id)]) != 0
 
     def motion_started(self, wall_id: int) -> bool:
         return int(self.arrays.wall_held.numpy()[self._wall_index(wall_id)]) == 0
@@ -95,11 +103,14 @@ class Control:
     # ---------------------------------------------------------------- snapshots
     def to_host(self) -> dict:
         p = self.arrays
-        return dict(wall_start=p.wall_start.numpy(), wall_held=p.wall_held.numpy(), world_frozen=p.world_frozen.numpy())
+        return dict(wall_start=p.wall_start.numpy(), wall_held=p.wall_held.numpy(), world_frozen=p.world_frozen.numpy(),
+                    wall_enabled=p.wall_enabled.numpy())
 
     def from_host(self, data: dict):
         p = self.arrays
-        for key in ("wall_start", "wall_held", "world_frozen"):
+        for key in ("wall_start", "wall_held", "world_frozen", "wall_enabled"):
+            if key not in data and key == "wall_enabled":
+                continue  # written before walls could be taken out: all in
             dst = getattr(p, key)
             src = np.asarray(data[key], np.int32)
             if src.shape != tuple(dst.shape):

@@ -127,9 +127,10 @@ class WallHistory:
 
 @wp.struct
 class Prescribed:
-    """The device side of :class:`dem.control.Control`: when each wall's motion started and
-    which worlds are frozen."""
+    """The device side of :class:`dem.control.Control`: when each wall's motion started,
+    which walls are still in the run and which worlds are frozen."""
 
     wall_start: wp.array(dtype=wp.int32)  # step at which the wall's schedules have time 0
     wall_held: wp.array(dtype=wp.int32)  # 1 while a held motion waits for its start
     world_frozen: wp.array(dtype=wp.int32)  # 1 if the world is frozen (not advanced)
+    wall_enabled: wp.array(dtype=wp.int32)  # 0 once a wall is taken out of the run

@@ -60,6 +60,17 @@ class Simulation:
         self.control.start_motion(wall_id, self.state.step)
         self.solver.invalidate()
 
+    def disable_wall(self, wall_id: int):
+        """Take wall ``wall_id`` (the builder's id) out of the run now, as LIGGGHTS's ``unfix``:
+        no sphere touches it from the next step (its contact history is dropped)."""
+        self.control.set_wall_enabled(wall_id, False)
+        self.solver.invalidate()
+
+    def enable_wall(self, wall_id: int):
+        """Put a wall taken out by :meth:`disable_wall` back into the run."""
+        self.control.set_wall_enabled(wall_id, True)
+        self.solver.invalidate()
+
     def freeze(self, worlds):
         """Stop advancing ``worlds``: their bodies keep their state (a finished stage)."""
         self.control.freeze(worlds)

@@ -21,7 +21,8 @@ into the world)::
             (pair_nbr, pair_xi, pair_mr: the n_pairs listed pairs, not the list's spare capacity)
             control/        the run's :class:`dem.control.Control` (version 2 on):
                 wall_start (walls,) step of each wall's motion start; wall_held (walls,)
-                1 while a held motion waits; world_frozen (W,) 1 if the world is frozen
+                1 while a held motion waits; world_frozen (W,) 1 if the world is frozen;
+                wall_enabled (walls,) 0 once a wall was taken out of the run
 
 Examples
 --------

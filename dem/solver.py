@@ -173,7 +173,7 @@ class Solver:
             ns = m.n_spheres
             L.launch(contacts.wall_candidates, ns,
                      [state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
-                      self.contact_options, state.loads, self.wall_cand, self.wall_ncand])
+                      self.contact_options, state.loads, self.wall_cand, self.wall_ncand, control.arrays])
             L.launch(contacts.near_wall_flags, ns, [self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist])
             wp.utils.array_scan(self._near_flag, self._near_pos, inclusive=False)
             L.launch(contacts.near_wall_scatter, ns, [self._near_flag, self._near_pos, self.near, self.near_count])
@@ -203,7 +203,7 @@ class Solver:
             self._cache.chunked(contacts.wall_forces, m.n_spheres,
                            [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
                             self.dt, self.contact_options, loads_state.loads, self.near, self.near_count,
-                            self.wall_cand, self.wall_ncand, control.arrays.world_frozen])
+                            self.wall_cand, self.wall_ncand, control.arrays])
 
     def step(self, state_in, state_out, control):
         """Advance ``state_in`` by ``self.dt`` into ``state_out`` under ``control`` (a

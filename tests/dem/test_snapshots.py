@@ -162,7 +162,7 @@ def test_hdf5_layout_is_as_documented(device, tmp_path):
         assert set(r.keys()) == {"loads_f", "loads_t", "wall_count", "wall_id", "wall_sub", "wall_xi", "wall_mr",
                                  "pair_offsets", "pair_counts", "pair_nbr", "pair_xi", "pair_mr", "pair_x_ref",
                                  "wall_cand", "wall_ncand", "near", "control"}
-        assert set(r["control"].keys()) == {"wall_start", "wall_held", "world_frozen"}
+        assert set(r["control"].keys()) == {"wall_start", "wall_held", "world_frozen", "wall_enabled"}
         assert r["control/world_frozen"].shape == (W,)
         for key in ("pairs_valid", "rebuild_pending", "forces_valid", "n_pairs", "n_near"):
             assert key in r.attrs, key

@@ -328,3 +328,41 @@ def test_held_motion_starts_at_the_step_of_start_motion(device):
         assert abs(abs(q[3]) - np.sqrt((1.0 + np.trace(R_ref)) / 4.0)) < 1e-6
     with pytest.raises(ValueError, match="wall_id"):
         sim.start_motion(7)
+
+
+def test_a_disabled_wall_lets_the_sphere_fall_freely_and_the_state_restarts(device, tmp_path):
+    """A sphere resting on a plane; the plane is taken out of the run (LIGGGHTS's unfix) at
+    step 2000: from then the sphere falls freely, v_z(n) = v_z(2000) - g n dt exactly as
+    symplectic Euler gives it; a snapshot taken after the removal restores it."""
+    from dem.snapshots import SnapshotWriter, restore
+
+    b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    m = b.add_material(Material("m", 2500.0, 1e8, 0.25))
+    b.set_interaction(m, m, Interaction(0.3, 0.0, 0.5))
+    w = b.add_world()
+    b.add_sphere(w, (0.0, 0.0, 0.0101), 0.01, m)
+    floor = b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), m)
+    dt = 1e-5
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt))
+    sim.advance(2000)
+    assert abs(sim.state.velocities()[0, 2]) < 0.05 and sim.state.positions()[0, 2] > 0.0095  # resting
+    sim.disable_wall(floor)
+    v0 = sim.state.velocities()[0, 2]
+    sim.advance(300)
+    assert not sim.control.wall_enabled(floor)
+    assert sim.state.velocities()[0, 2] == pytest.approx(v0 - 9.81 * 300 * dt, abs=1e-9)
+    h5 = tmp_path / "s.h5"
+    with SnapshotWriter(h5, sim) as out:
+        out.write()
+    sim.advance(200)
+    b2 = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    m2 = b2.add_material(Material("m", 2500.0, 1e8, 0.25))
+    b2.set_interaction(m2, m2, Interaction(0.3, 0.0, 0.5))
+    w2 = b2.add_world()
+    b2.add_sphere(w2, (0.0, 0.0, 0.0101), 0.01, m2)
+    b2.add_plane(w2, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), m2)
+    again = Simulation(*b2.finalize(device), SolverOptions(dt=dt))
+    restore(again, h5)
+    assert not again.control.wall_enabled(floor)
+    again.advance(200)
+    assert np.array_equal(again.state.positions(), sim.state.positions())
