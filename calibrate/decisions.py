@@ -248,7 +248,8 @@ def single_decision(sliding, rolling, surfaces, experiments, *, rule="mean", ref
     """The single-component decision: permissible region, picks and how they were chosen.
 
     When no point is permissible, the picks come from the grid points nearest to the
-    experiments (misfit at most twice the least one, at least three points), and
+    experiments (:func:`misfit` at most one CI more than the least one, at least three
+    points), and
     ``fallback`` says so.
 
     Returns
@@ -275,7 +276,7 @@ def single_decision(sliding, rolling, surfaces, experiments, *, rule="mean", ref
                         fallback="no grid point has a finished run: nothing to pick")
         order = np.argsort(m, axis=None)
         least = float(m.flat[order[0]])
-        chosen = [k for k in order if np.isfinite(m.flat[k]) and m.flat[k] <= 2.0 * least]
+        chosen = [k for k in order if np.isfinite(m.flat[k]) and m.flat[k] <= least + 1.0]
         chosen = chosen if len(chosen) >= 3 else [k for k in order[:3] if np.isfinite(m.flat[k])]
         i, j = np.unravel_index(chosen, m.shape)
         pts, source = np.column_stack([s[i], r[j]]), "nearest"

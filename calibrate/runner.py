@@ -1,0 +1,122 @@
+"""Runs a stage's wanted runs through an executor, with the ledger as the truth.
+
+:func:`execute` adds the wanted runs to the ledger, claims batches of claimable rows
+(pending, or abandoned by a dead process), hands them to the executor, and records every
+result as it comes; runs already done or failed are not run again, runs that another live
+process holds are waited for. It returns the rows, finished.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+from .executors import BatchWork
+from .ledger import Ledger, RunSpec
+from .provenance import code_version
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class Settings:
+    """How a command executes: executor object, worlds per batch, device, batch wall limit (s)."""
+
+    executor: object
+    batch: int = 1
+    device: str = "cpu"
+    timeout_s: float = 3600.0
+    progress: object = None
+
+
+class Progress:
+    """A rich progress bar of a stage: runs done, failed and the estimated time left."""
+
+    def __init__(self):
+        from rich.progress import BarColumn, MofNCompleteColumn, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.progress import Progress as RichProgress
+
+        self._bar = RichProgress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
+                                 TextColumn("failed {task.fields[failed]}"), TimeElapsedColumn(),
+                                 TextColumn("left"), TimeRemainingColumn(), transient=False)
+        self._bar.start()
+        self._task = None
+
+    def begin(self, label: str, total: int, done: int, failed: int):
+        """Start a bar for ``total`` runs of which ``done`` (and ``failed``) finished before."""
+        self._task = self._bar.add_task(label, total=total, completed=done + failed, failed=failed)
+
+    def advance(self, failed: bool):
+        """One run finished."""
+        task = self._bar.tasks[[t.id for t in self._bar.tasks].index(self._task)]
+        self._bar.update(self._task, advance=1, failed=task.fields["failed"] + int(failed))
+
+    def close(self):
+        """Stop drawing."""
+        self._bar.stop()
+
+
+def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll_s: float = 0.5) -> list:
+    """Run ``specs`` (:class:`RunSpec`) to completion; returns their ledger rows, in order."""
+    rows = ledger.ensure(specs)
+    keys = [r.key for r in rows]
+    finished = {r.key for r in rows if r.status in ("done", "failed")}
+    progress = settings.progress
+    if progress is not None:
+        progress.begin(label, len(rows), sum(r.status == "done" for r in rows), sum(r.status == "failed" for r in rows))
+    executor = settings.executor
+    in_flight = {}
+    counter = 0
+    version = code_version()
+    ledger.start_heartbeat()
+    try:
+        while True:
+            while len(in_flight) < executor.slots:
+                claimed = ledger.claim(keys, settings.batch)
+                if not claimed:
+                    break
+                counter += 1
+                first = claimed[0]
+                work = BatchWork(
+                    label=f"{ledger.owner.split(':')[1]}-{first.id}-{counter}", rig=first.rig,
+                    runs=tuple((r.id, dict(r.params, seed=r.seed)) for r in claimed), coarse=first.coarse,
+                    scene=first.scene, device=settings.device, timeout_s=settings.timeout_s)
+                log.info("batch %s: %d run(s) of %s (%s)", work.label, len(claimed), first.rig, label)
+                executor.submit(work)
+                in_flight[work.label] = work
+            if not in_flight:
+                waiting = [r for r in ledger.runs_by_key(keys) if r.status not in ("done", "failed")]
+                if not waiting:
+                    break
+                time.sleep(poll_s)  # another live process holds them
+                continue
+            for work, results in executor.poll(poll_s):
+                in_flight.pop(work.label, None)
+                for res in results:
+                    status = "done" if res["status"] == "ok" else "failed"
+                    ledger.complete(res["run_id"], status=status, kpis=res["kpis"], error=res["error"],
+                                    wall_s=res["wall_s"], sim_time=res["sim_time"], steps=res["steps"],
+                                    n_particles=res["n_particles"], device=res["device"], batch=work.label,
+                                    code_version=version)
+                    if status == "failed":
+                        log.warning("run %d (%s) failed: %s", res["run_id"], work.rig, (res["error"] or "").splitlines()[0:1])
+                    if progress is not None:
+                        progress.advance(status == "failed")
+    finally:
+        if in_flight:
+            # interrupted: hand the unfinished rows back
+            ledger.release([run_id for w in in_flight.values() for run_id, _ in w.runs])
+        ledger.stop_heartbeat()
+    rows = ledger.runs_by_key(keys)
+    log.info("%s: %d done, %d failed (%d new)", label, sum(r.status == "done" for r in rows),
+             sum(r.status == "failed" for r in rows), len([r for r in rows if r.key not in finished]))
+    return rows
+
+
+def kpi_values(rows, kpi: str) -> list:
+    """The values of ``kpi`` of the finished rows (NaN where missing)."""
+    return [float(r.kpis.get(kpi, float("nan"))) for r in rows if r.ok and r.kpis is not None]
+
+
+__all__ = ["Progress", "RunSpec", "Settings", "execute", "kpi_values"]
