@@ -114,18 +114,28 @@ def bulk_density(ctx: Context) -> dict:
             continue
         target = c.experiments.bulk_density[m]
         history, iterations = [], []
+
+        def spec(x, seed):
+            return ctx.spec("bulk_density", m, "bulk_density",
+                            dict(material=m, sliding=start.sliding, rolling=start.rolling, density=x), seed)
+
+        # the bracket's two ends go together (one batch on a GPU); then one density at a time
+        pending = [float(x) for x in stage.bracket]
         while True:
             step = rules.next_density(history, target, stage.bracket, stage.limits, stage.max_iterations)
             if step["status"] != "iterate":
                 break
-            x = step["density"]
-            specs = [ctx.spec("bulk_density", m, "bulk_density",
-                              dict(material=m, sliding=start.sliding, rolling=start.rolling, density=x), seed)
-                     for seed in seeds(stage.replicates)]
-            rows = execute(ctx.ledger, specs, ctx.settings, label=f"bulk density {m} {x:.0f}")
-            st = _stats_of(rows, "bulk_density")
-            history.append((x, st["mean"]))
-            iterations.append(dict(density=x, how=step["how"], values=kpi_values(rows, "bulk_density"), **st))
+            xs = pending if pending else [step["density"]]
+            pending = []
+            specs = {x: [spec(x, seed) for seed in seeds(stage.replicates)] for x in xs}
+            rows = execute(ctx.ledger, [sp for v in specs.values() for sp in v], ctx.settings,
+                           label=f"bulk density {m} " + ", ".join(f"{x:.0f}" for x in xs))
+            by_key = {r.key: r for r in rows}
+            for x in xs:
+                rs = [by_key[sp.key] for sp in specs[x]]
+                st = _stats_of(rs, "bulk_density")
+                history.append((x, st["mean"]))
+                iterations.append(dict(density=x, how=step["how"], values=kpi_values(rs, "bulk_density"), **st))
         density = step["best"] if step["best"] is not None else start.density
         reason = step["reason"] if step["best"] is not None else f"{step['reason']}; the starting value is kept"
         out[m] = ctx.decide("bulk_density", m, dict(material=m, density=density, status=step["status"], reason=reason,
