@@ -7,8 +7,8 @@ it (stage, rig, parameter values, replicate seed, scale, scene); its life is
 heartbeat keeps renewing; a ``running`` row whose lease ran out, or whose owner on this host
 is no longer alive, is claimable again. A result is written only by the row's owner while
 it holds the row, so a finished run is never overwritten, and ``completions`` counts every
-time a run finished (written or not): ``sum(completions) == done`` unless a finished run
-was ever repeated. WAL mode and a busy timeout let several processes share the file.
+time a run finished successfully (written or not): ``sum(completions) == done`` unless a
+finished run was ever repeated. WAL mode and a busy timeout let several processes share the file.
 
 ``decisions`` holds what each stage decided (JSON), keyed by stage and subject.
 """
@@ -321,13 +321,15 @@ class Ledger:
                  n_particles=None, device=None, batch=None, code_version=None) -> bool:
         """Record the end of a run this owner claimed; returns whether it was written.
 
-        ``completions`` is counted in any case; the result is written only while this owner
-        still holds the row (a row reclaimed by another process keeps that one's result).
+        ``completions`` counts every successful finish, written or not; the result is written
+        only while this owner still holds the row (a row reclaimed by another process keeps
+        that one's result).
         """
         if status not in ("done", "failed"):
             raise ValueError(f"status {status!r} is not allowed; 'done' or 'failed'")
         with self._transaction() as db:
-            db.execute("UPDATE runs SET completions = completions + 1 WHERE id = ?", (run_id,))
+            if status == "done":
+                db.execute("UPDATE runs SET completions = completions + 1 WHERE id = ?", (run_id,))
             cur = db.execute(
                 "UPDATE runs SET status = ?, kpis = ?, error = ?, wall_s = ?, sim_time = ?, steps = ?, n_particles = ?, "
                 "device = ?, batch = ?, code_version = ?, finished = ?, owner = NULL, lease_until = NULL "

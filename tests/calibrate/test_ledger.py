@@ -34,12 +34,13 @@ def test_results_are_written_by_the_owner_only(tmp_path):
         keys = [r.key for r in a.ensure(_specs(2))]
         run, other = a.claim(keys, 2)
         assert a.complete(run.id, status="done", kpis={"aor": 41.2}, wall_s=3.0, device="cpu", batch="x")
-        assert not b.complete(run.id, status="failed", error="late")        # not b's run: counted, not written
+        assert not b.complete(run.id, status="done", kpis={"aor": 0.0})    # not b's run: counted, not written
         assert a.complete(other.id, status="failed", error="diverged: world 0")
         done, failed = a.runs_by_key(keys)
         assert done.status == "done" and done.kpis == {"aor": 41.2} and done.completions == 2
         assert failed.status == "failed" and failed.error == "diverged: world 0"
-        assert a.counts() == dict(done=1, failed=1, running=0, left=0, completions=3)
+        assert failed.completions == 0
+        assert a.counts() == dict(done=1, failed=1, running=0, left=0, completions=2)
 
 
 def test_rows_of_a_killed_owner_are_reclaimed(tmp_path):
