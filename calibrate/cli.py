@@ -25,7 +25,11 @@ DEMONSTRATION = ("coarse-grained rigs (coarse > 1): this campaign demonstrates t
 @click.option("-v", "--verbose", is_flag=True, help="Log progress details.")
 def main(verbose):
     """segcal calibration."""
-    logging.basicConfig(level=logging.INFO if verbose else logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from rich.logging import RichHandler
+
+    console = RichHandler(show_time=False, show_path=False)
+    console.setLevel(logging.INFO if verbose else logging.WARNING)
+    logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", handlers=[console], force=True)
 
 
 def _execution_options(func):

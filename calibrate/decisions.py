@@ -241,7 +241,7 @@ def picks(points, sliding_range, rolling_range) -> list[dict]:
     low = min(range(len(p)), key=lambda i: (t[i], float(np.hypot(*(n[i] - centroid))), i))
     high = min(range(len(p)), key=lambda i: (-t[i], float(np.hypot(*(n[i] - centroid))), i))
     mid = min(range(len(p)), key=lambda i: (float(np.hypot(*(n[i] - centroid))), i))
-    return [dict(sliding=float(p[i, 0]), rolling=float(p[i, 1])) for i in (low, mid, high)]
+    return [dict(sliding=round(float(p[i, 0]), 6), rolling=round(float(p[i, 1]), 6)) for i in (low, mid, high)]
 
 
 def single_decision(sliding, rolling, surfaces, experiments, *, rule="mean", refine=10, picks_from="surface") -> dict:

@@ -100,5 +100,5 @@ def attach_log(directory) -> logging.Handler:
     logger = logging.getLogger("calibrate")
     logger.addHandler(handler)
     if logger.getEffectiveLevel() > logging.INFO:
-        logger.setLevel(logging.INFO)
+        logger.setLevel(logging.INFO)   # the console handlers keep their own levels
     return handler

@@ -73,9 +73,12 @@ def contour_maps(d: dict, folder: Path) -> str:
         ss, rr = np.meshgrid(s, r, indexing="ij")
         ax.plot(ss.ravel(), rr.ravel(), "k.", ms=4)
         for label, p in d["picks"].items():
-            ax.plot(p["sliding"], p["rolling"], "w*", ms=14, mec="k")
-            ax.annotate(label, (p["sliding"], p["rolling"]), textcoords="offset points", xytext=(6, 6), color="w",
-                        fontweight="bold")
+            ax.plot(p["sliding"], p["rolling"], "w*", ms=14, mec="k", clip_on=False, zorder=5)
+            ax.annotate(label, (p["sliding"], p["rolling"]), textcoords="offset points", xytext=(6, 6), color="k",
+                        fontweight="bold", annotation_clip=False, zorder=6)
+        pad_s, pad_r = 0.04 * (s[-1] - s[0]), 0.04 * (r[-1] - r[0])
+        ax.set_xlim(s[0] - pad_s, s[-1] + pad_s)
+        ax.set_ylim(r[0] - pad_r, r[-1] + pad_r)
         ax.set(xlabel="sliding friction", ylabel="rolling friction",
                title=f"{d['material']}: {RIG_TITLES[rig]} (experiment {lo:.1f}-{hi:.1f} deg)")
     fig.suptitle("mean AoR of the replicates; dashed/hatched: experimental 95% CI; red: permissible region")

@@ -15,3 +15,28 @@ def pytest_configure(config):
 def campaigns_dir():
     """The shipped campaign files."""
     return ROOT / "assets" / "campaigns"
+
+
+def calibrate_command(*args):
+    """The ``calibrate`` command of this checkout, as a subprocess argument list."""
+    import sys
+
+    return [sys.executable, "-c", "from calibrate.cli import main; main()", *map(str, args)]
+
+
+@pytest.fixture(scope="session")
+def serial_reference(tmp_path_factory):
+    """The tiny campaign's bulk-density stage run once, uninterrupted, by the serial executor:
+    (campaign file, campaign directory, wall seconds)."""
+    import subprocess
+    import time
+
+    from campaign_files import tiny_campaign
+
+    folder = tmp_path_factory.mktemp("reference")
+    campaign = tiny_campaign(folder)
+    directory = folder / "dir"
+    t0 = time.monotonic()
+    subprocess.run(calibrate_command("bulk-density", directory, "--campaign", campaign, "--no-progress"),
+                   check=True, cwd=ROOT, capture_output=True)
+    return campaign, directory, time.monotonic() - t0
