@@ -13,7 +13,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import stats as _stats
 
 from .campaign import Estimate
 
@@ -35,13 +34,15 @@ def replicate_stats(values) -> dict:
     >>> s["mean"], s["n"], s["spread"], round(s["ci95"], 4)
     (41.0, 3, 2.0, 2.4841)
     """
+    from scipy import stats
+
     v = np.asarray([x for x in values if x is not None], float)
     v = v[np.isfinite(v)]
     n = int(v.size)
     if n == 0:
         return dict(mean=math.nan, std=math.nan, n=0, ci95=math.nan, spread=math.nan)
     std = float(v.std(ddof=1)) if n > 1 else math.nan
-    ci = float(_stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.nan
+    ci = float(stats.t.ppf(0.975, n - 1) * std / math.sqrt(n)) if n > 1 else math.nan
     return dict(mean=float(v.mean()), std=std, n=n, ci95=ci, spread=float(v.max() - v.min()))
 
 

@@ -153,7 +153,11 @@ def _alive(owner: str | None) -> bool:
         return False
     except PermissionError:
         return True
-    return True
+    try:  # a killed process nobody reaped yet (a zombie) is dead too
+        with open(f"/proc/{pid_text}/stat", encoding="ascii") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except (OSError, IndexError):
+        return True
 
 
 class Ledger:
