@@ -1,0 +1,29 @@
+"""A run that fails is recorded with its reason and the stage completes, saying so."""
+
+from calibrate.executors import ProcessExecutor
+from calibrate.ledger import Ledger
+from calibrate.provenance import open_directory
+from calibrate.runner import Settings
+from calibrate.stages import Context, bulk_density
+from campaign_files import tiny_campaign
+
+
+def test_batches_past_their_wall_limit_fail_and_the_stage_decides(tmp_path):
+    campaign = open_directory(tmp_path / "dir", tiny_campaign(tmp_path, replicates=2))
+    executor = ProcessExecutor(workers=2)
+    with Ledger(tmp_path / "dir") as ledger:
+        try:
+            # a wall limit no batch can meet: each worker is killed and its runs fail
+            decision = bulk_density(Context(campaign, tmp_path / "dir", ledger, Settings(executor, timeout_s=0.05)))
+        finally:
+            executor.close()
+        runs = ledger.runs()
+        counts = ledger.counts()
+    assert len(runs) == 4 and all(r.status == "failed" for r in runs)
+    assert all(r.error == "timed out after 0.05 s" for r in runs)
+    assert counts == dict(done=0, failed=4, running=0, left=0, completions=0)
+    d = decision["pellet"]
+    # the bracket's runs all failed: no further density is tried, the starting value is kept
+    assert d["status"] == "failed" and d["density"] == 3985.0 and "starting value is kept" in d["reason"]
+    assert [it["failed"] for it in d["iterations"]] == [2, 2] and [it["n"] for it in d["iterations"]] == [0, 0]
+    assert d["iterations"][0]["errors"] == ["timed out after 0.05 s"]
