@@ -74,7 +74,7 @@ class _Session:
         ex = campaign.execution
         kind = executor or ex.executor
         self.device = device or ex.device
-        batch = batch or (ex.batch if kind == ex.executor else 1)
+        batch = batch or ex.batch
         from .executors import make_executor
 
         self.ledger = Ledger(directory, ex.lease_s)
@@ -134,8 +134,16 @@ def _echo_decisions(campaign, decisions):
         click.echo(f"note: {DEMONSTRATION}")
 
 
+_STAGE_HELP = {
+    "bulk_density": "Step 1: per material, the particle density whose bulk density matches the experiment.",
+    "single": "Step 2: per material, the sliding x rolling grid on the ledge and bin tests; picks P1-P3, S1-S3.",
+    "screen": "Step 3: the nine PiSj combinations on the mixture bin; the best one.",
+    "mixture": "Step 4: the pellet-sinter friction matrix; the calibrated sets.",
+}
+
+
 def _stage_command(name, stage):
-    @main.command(name=name)
+    @main.command(name=name, help=_STAGE_HELP[stage] + " DIRECTORY is the campaign directory.")
     @click.argument("directory", type=click.Path(file_okay=False, path_type=Path))
     @_campaign_option
     @_execution_options
@@ -143,12 +151,6 @@ def _stage_command(name, stage):
         campaign, decisions = _run_stages(directory, campaign_file, (stage,), options)
         _echo_decisions(campaign, decisions)
 
-    command.__doc__ = {
-        "bulk_density": "Step 1: per material, the particle density whose bulk density matches the experiment.",
-        "single": "Step 2: per material, the sliding x rolling grid on the ledge and bin tests; picks P1-P3, S1-S3.",
-        "screen": "Step 3: the nine PiSj combinations on the mixture bin; the best one.",
-        "mixture": "Step 4: the pellet-sinter friction matrix; the calibrated sets.",
-    }[stage]
     return command
 
 

@@ -13,7 +13,7 @@ import time
 from dataclasses import dataclass
 
 from .executors import BatchWork
-from .ledger import Ledger, RunSpec
+from .ledger import Ledger
 from .provenance import code_version
 
 log = logging.getLogger(__name__)
@@ -42,15 +42,17 @@ class Progress:
                                  TextColumn("left"), TimeRemainingColumn(), transient=False)
         self._bar.start()
         self._task = None
+        self._failed = 0
 
     def begin(self, label: str, total: int, done: int, failed: int):
         """Start a bar for ``total`` runs of which ``done`` (and ``failed``) finished before."""
+        self._failed = failed
         self._task = self._bar.add_task(label, total=total, completed=done + failed, failed=failed)
 
     def advance(self, failed: bool):
         """One run finished."""
-        task = self._bar.tasks[[t.id for t in self._bar.tasks].index(self._task)]
-        self._bar.update(self._task, advance=1, failed=task.fields["failed"] + int(failed))
+        self._failed += int(failed)
+        self._bar.update(self._task, advance=1, failed=self._failed)
 
     def close(self):
         """Stop drawing."""
@@ -117,6 +119,3 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
 def kpi_values(rows, kpi: str) -> list:
     """The values of ``kpi`` of the finished rows (NaN where missing)."""
     return [float(r.kpis.get(kpi, float("nan"))) for r in rows if r.ok and r.kpis is not None]
-
-
-__all__ = ["Progress", "RunSpec", "Settings", "execute", "kpi_values"]
