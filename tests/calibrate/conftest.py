@@ -8,7 +8,16 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def pytest_configure(config):
-    config.addinivalue_line("markers", "campaign_e2e: a whole campaign with real rigs (slow; -m campaign_e2e)")
+    config.addinivalue_line("markers", "campaign_e2e: a whole campaign with real rigs (slow; run with -m campaign_e2e)")
+
+
+def pytest_collection_modifyitems(config, items):
+    if "campaign_e2e" in (config.getoption("-m") or ""):
+        return
+    skip = pytest.mark.skip(reason="a whole campaign (minutes): run with -m campaign_e2e")
+    for item in items:
+        if "campaign_e2e" in item.keywords:
+            item.add_marker(skip)
 
 
 @pytest.fixture
