@@ -89,11 +89,13 @@ def execute_batch(work: BatchWork) -> list[dict]:
         return _failed(work, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}", device)
     out = []
     for (run_id, _), res in zip(work.runs, results):
-        kpis = {k: float(v) for k, v in (res.kpis or {}).items() if v is not None}
-        out.append(dict(run_id=run_id, status=res.status if res.status in ("ok", "failed") else "failed",
-                        kpis=kpis, error=res.error, wall_s=float(getattr(res, "wall_s", wall) or wall),
-                        sim_time=float(res.sim_time), steps=int(res.steps), n_particles=int(res.n_particles),
-                        device=device))
+        kpis = {k: float(v) for k, v in (res.kpis or {}).items() if isinstance(v, (int, float))}
+        out.append(dict(run_id=run_id, status="ok" if res.status == "ok" else "failed", kpis=kpis,
+                        error=None if res.status == "ok" else (res.error or f"status {res.status!r}"),
+                        wall_s=float(res.wall_s) if res.wall_s is not None else wall,
+                        sim_time=None if res.sim_time is None else float(res.sim_time),
+                        steps=None if res.steps is None else int(res.steps),
+                        n_particles=None if res.n_particles is None else int(res.n_particles), device=device))
     return out
 
 
