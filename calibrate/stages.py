@@ -25,8 +25,11 @@ from pathlib import Path
 import numpy as np
 
 from . import decisions as rules
+from .calibrated import write_sets
 from .campaign import Campaign, load_experiments
+from .experiments import write_experiments
 from .ledger import Ledger, RunSpec
+from .provenance import code_version
 from .runner import Settings, execute, kpi_values
 
 log = logging.getLogger(__name__)
@@ -57,8 +60,6 @@ class Context:
 
     def decide(self, stage: str, subject: str, data: dict) -> dict:
         """Store a decision in the ledger and in ``decisions/<stage>-<subject>.json``."""
-        from .provenance import code_version
-
         data = dict(data, demonstration=self.campaign.demonstration)
         self.ledger.decide(stage, subject, data, code_version())
         folder = self.directory / "decisions"
@@ -79,8 +80,6 @@ def with_experiments(campaign: Campaign, directory: Path) -> Campaign:
         return campaign
     path = Path(directory) / "experiments.toml"
     if not path.exists():
-        from .experiments import write_experiments
-
         write_experiments(campaign.experiments_photos, path)
     return replace(campaign, experiments=load_experiments(path))
 
@@ -280,8 +279,6 @@ def mixture(ctx: Context) -> dict:
     by_key = {r.key: r for r in rows}
     stats = {n: {k: _stats_of([by_key[x.key] for x in sp], k) for k in MIXTURE_KPIS} for n, sp in specs.items()}
     verdict = rules.calibrated_sets(stats, {k: c.experiments.mixture[k] for k in MIXTURE_KPIS}, c.rule)
-    from .calibrated import write_sets
-
     files = write_sets(ctx.directory / "calibrated", c, {n: sets[n] for n in verdict["calibrated"]})
     data = dict(combination=sd["best"], sliding=list(c.mixture.sliding), rolling=list(c.mixture.rolling),
                 sets={str(n): dict(params=sets[n], **stats[n]) for n in sets},
