@@ -64,14 +64,17 @@ def _params(rig, values: dict):
 
 
 def _failed(work: BatchWork, error: str, device: str | None = None) -> list[dict]:
-    return [dict(run_id=run_id, status="failed", kpis=None, error=error, wall_s=None, sim_time=None, steps=None,
-                 n_particles=None, device=device or work.device) for run_id, _ in work.runs]
+    return [dict(run_id=run_id, status="failed", rig_status=None, warnings=[], kpis=None, error=error, wall_s=None,
+                 sim_time=None, steps=None, n_particles=None, device=device or work.device) for run_id, _ in work.runs]
 
 
 def execute_batch(work: BatchWork) -> list[dict]:
-    """Simulate one batch; one dict per run (``run_id``, ``status``, ``kpis``, ``error``,
-    ``wall_s``, ``sim_time``, ``steps``, ``n_particles``, ``device``).
+    """Simulate one batch; one dict per run (``run_id``, ``status``, ``rig_status``,
+    ``warnings``, ``kpis``, ``error``, ``wall_s``, ``sim_time``, ``steps``, ``n_particles``,
+    ``device``).
 
+    ``status`` is ``"ok"`` when the world's KPIs were measured, also for a rig status
+    ``"suspect"`` (a stage hit its time cap; ``warnings`` says which), else ``"failed"``.
     A batch that raises fails all its runs with the exception as the error; a world that
     diverged fails alone (the rigs report it).
     """
@@ -90,8 +93,10 @@ def execute_batch(work: BatchWork) -> list[dict]:
     out = []
     for (run_id, _), res in zip(work.runs, results):
         kpis = {k: float(v) for k, v in (res.kpis or {}).items() if isinstance(v, (int, float))}
-        out.append(dict(run_id=run_id, status="ok" if res.status == "ok" else "failed", kpis=kpis,
-                        error=None if res.status == "ok" else (res.error or f"status {res.status!r}"),
+        failed = res.status == "failed" or not kpis
+        out.append(dict(run_id=run_id, status="failed" if failed else "ok", rig_status=res.status,
+                        warnings=list(getattr(res, "warnings", None) or []), kpis=kpis,
+                        error=(res.error or f"rig status {res.status!r} and no KPIs") if failed else None,
                         wall_s=float(res.wall_s) if res.wall_s is not None else wall,
                         sim_time=None if res.sim_time is None else float(res.sim_time),
                         steps=None if res.steps is None else int(res.steps),

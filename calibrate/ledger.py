@@ -44,6 +44,8 @@ CREATE TABLE IF NOT EXISTS runs (
     coarse REAL NOT NULL,
     scene TEXT,
     status TEXT NOT NULL CHECK (status IN ('pending', 'running', 'done', 'failed')),
+    rig_status TEXT,
+    warnings TEXT,
     owner TEXT,
     lease_until REAL,
     attempts INTEGER NOT NULL DEFAULT 0,
@@ -108,6 +110,8 @@ class Run:
     coarse: float
     scene: str | None
     status: str
+    rig_status: str | None
+    warnings: list | None
     owner: str | None
     attempts: int
     completions: int
@@ -131,7 +135,8 @@ def _row_to_run(row: sqlite3.Row) -> Run:
     d = dict(row)
     return Run(
         id=d["id"], key=d["key"], stage=d["stage"], subject=d["subject"], rig=d["rig"], params=json.loads(d["params"]),
-        seed=d["seed"], coarse=d["coarse"], scene=d["scene"], status=d["status"], owner=d["owner"],
+        seed=d["seed"], coarse=d["coarse"], scene=d["scene"], status=d["status"], rig_status=d["rig_status"],
+        warnings=None if d["warnings"] is None else json.loads(d["warnings"]), owner=d["owner"],
         attempts=d["attempts"], completions=d["completions"], code_version=d["code_version"], device=d["device"],
         batch=d["batch"], kpis=None if d["kpis"] is None else json.loads(d["kpis"]), wall_s=d["wall_s"],
         sim_time=d["sim_time"], steps=d["steps"], n_particles=d["n_particles"], error=d["error"],
@@ -322,8 +327,12 @@ class Ledger:
         return [r for r in self.runs_by_key(keys) if r.id in set(chosen)]
 
     def complete(self, run_id: int, *, status: str, kpis=None, error=None, wall_s=None, sim_time=None, steps=None,
-                 n_particles=None, device=None, batch=None, code_version=None) -> bool:
+                 n_particles=None, device=None, batch=None, code_version=None, rig_status=None, warnings=None) -> bool:
         """Record the end of a run this owner claimed; returns whether it was written.
+
+        ``status`` is ``"done"`` (KPIs measured) or ``"failed"``; ``rig_status`` the rig's own
+        (``"ok"``, ``"suspect"``: measured but a stage hit its time cap, ``"failed"``) and
+        ``warnings`` its reasons.
 
         ``completions`` counts every successful finish, written or not; the result is written
         only while this owner still holds the row (a row reclaimed by another process keeps
@@ -335,10 +344,11 @@ class Ledger:
             if status == "done":
                 db.execute("UPDATE runs SET completions = completions + 1 WHERE id = ?", (run_id,))
             cur = db.execute(
-                "UPDATE runs SET status = ?, kpis = ?, error = ?, wall_s = ?, sim_time = ?, steps = ?, n_particles = ?, "
-                "device = ?, batch = ?, code_version = ?, finished = ?, owner = NULL, lease_until = NULL "
-                "WHERE id = ? AND status = 'running' AND owner = ?",
-                (status, None if kpis is None else json.dumps(kpis, sort_keys=True), error, wall_s, sim_time, steps,
+                "UPDATE runs SET status = ?, rig_status = ?, warnings = ?, kpis = ?, error = ?, wall_s = ?, sim_time = ?, "
+                "steps = ?, n_particles = ?, device = ?, batch = ?, code_version = ?, finished = ?, owner = NULL, "
+                "lease_until = NULL WHERE id = ? AND status = 'running' AND owner = ?",
+                (status, rig_status, None if warnings is None else json.dumps(list(warnings)),
+                 None if kpis is None else json.dumps(kpis, sort_keys=True), error, wall_s, sim_time, steps,
                  n_particles, device, batch, code_version, time.time(), run_id, self.owner),
             )
             written = cur.rowcount == 1

@@ -254,6 +254,13 @@ def write_report(directory) -> Path:
                          "median std"], _spread_rows(runs)))
     parts.append("<h2>Cost per run</h2>")
     parts.append(_table(["rig", "coarse", "device", "runs", "batches", "wall s per run", "particles"], _cost_rows(runs)))
+    suspect = [r for r in runs if r.rig_status == "suspect"]
+    if suspect:
+        parts.append(f"<h2>Suspect runs</h2><p>{len(suspect)} runs were measured although a stage ended on its "
+                     "time cap with the material still moving (their KPIs are used):</p>")
+        parts.append(_table(["id", "stage", "rig", "subject", "seed", "warning"],
+                            [[r.id, r.stage, r.rig, r.subject, r.seed, html.escape("; ".join(r.warnings or [])[:300])]
+                             for r in suspect]))
     failed = [r for r in runs if r.status == "failed"]
     if failed:
         parts.append("<h2>Failed runs</h2>")

@@ -100,7 +100,7 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
                     ledger.complete(res["run_id"], status=status, kpis=res["kpis"], error=res["error"],
                                     wall_s=res["wall_s"], sim_time=res["sim_time"], steps=res["steps"],
                                     n_particles=res["n_particles"], device=res["device"], batch=work.label,
-                                    code_version=version)
+                                    code_version=version, rig_status=res["rig_status"], warnings=res["warnings"])
                     if status == "failed":
                         log.warning("run %d (%s) failed: %s", res["run_id"], work.rig, (res["error"] or "").splitlines()[0:1])
                     if progress is not None:

@@ -87,6 +87,7 @@ def with_experiments(campaign: Campaign, directory: Path) -> Campaign:
 def _stats_of(rows, kpi):
     s = rules.replicate_stats(kpi_values(rows, kpi))
     s["failed"] = sum(r.status == "failed" for r in rows)
+    s["suspect"] = sum(r.rig_status == "suspect" for r in rows)
     s["errors"] = sorted({(r.error or "").splitlines()[0] for r in rows if r.status == "failed" and r.error})
     return s
 
@@ -176,7 +177,7 @@ def single(ctx: Context) -> dict:
         surfaces, tables = {}, {}
         for rig in SINGLE_RIGS:
             shape = (len(sliding), len(rolling))
-            table = {k: np.full(shape, math.nan) for k in ("mean", "ci95", "std", "spread", "n", "failed")}
+            table = {k: np.full(shape, math.nan) for k in ("mean", "ci95", "std", "spread", "n", "failed", "suspect")}
             for i, s in enumerate(sliding):
                 for j, r in enumerate(rolling):
                     st = _stats_of([by_key[x.key] for x in specs[(rig, s, r)]], "aor")
