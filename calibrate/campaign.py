@@ -137,8 +137,9 @@ class MixtureStage:
 
 @dataclass(frozen=True)
 class Execution:
-    """Where the runs go: executor, workers (0 = one per core), worlds per batch, device,
-    Dask scheduler address (None = a LocalCluster), per-batch wall limit (s), lease (s)."""
+    """Where the runs go: executor, workers (0 = one per core), worlds per batch (0 = a
+    stage's runs split evenly over the workers), device, Dask scheduler address (None = a
+    LocalCluster), per-batch wall limit (s), lease (s)."""
 
     executor: str = "processes"
     workers: int = 0
@@ -401,7 +402,7 @@ def _execution(table: dict) -> Execution:
     return Execution(
         executor=_choice(f"{where}.executor", t.get("executor", "processes"), EXECUTORS),
         workers=_number(f"{where}.workers", t.get("workers", 0), 0, 4096, integer=True),
-        batch=_number(f"{where}.batch", t.get("batch", 1), 1, 100000, integer=True),
+        batch=_number(f"{where}.batch", t.get("batch", 1), 0, 100000, integer=True),
         device=device,
         scheduler=_text(f"{where}.scheduler", t["scheduler"]) if "scheduler" in t else None,
         timeout_s=_number(f"{where}.timeout_s", t.get("timeout_s", 3600.0), 0.0, lo_open=True),

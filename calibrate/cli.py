@@ -38,7 +38,8 @@ def _execution_options(func):
                      help="Where the runs go [default: the campaign's]."),
         click.option("--workers", type=click.IntRange(min=0), default=None,
                      help="Processes or LocalCluster workers (0 = one per core)."),
-        click.option("--batch", type=click.IntRange(min=1), default=None, help="Runs per batch (worlds of one model)."),
+        click.option("--batch", type=click.IntRange(min=0), default=None,
+                     help="Runs per batch (worlds of one model); 0 = a stage's runs split evenly over the workers."),
         click.option("--device", default=None, help="cpu, cuda (each worker its own card) or cuda:N."),
         click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (executor dask)."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, min_open=True), default=None,
@@ -74,7 +75,7 @@ class _Session:
         ex = campaign.execution
         kind = executor or ex.executor
         self.device = device or ex.device
-        batch = batch or ex.batch
+        batch = ex.batch if batch is None else batch
         from .executors import make_executor
 
         self.ledger = Ledger(directory, ex.lease_s)

@@ -9,6 +9,7 @@ process holds are waited for. It returns the rows, finished.
 from __future__ import annotations
 
 import logging
+import math
 import time
 from dataclasses import dataclass
 
@@ -21,7 +22,8 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Settings:
-    """How a command executes: executor object, worlds per batch, device, batch wall limit (s)."""
+    """How a command executes: executor object, worlds per batch (0: a stage's runs split
+    evenly over the executor's slots), device, batch wall limit (s)."""
 
     executor: object
     batch: int = 1
@@ -71,11 +73,12 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
     in_flight = {}
     counter = 0
     version = code_version()
+    batch = settings.batch or max(1, math.ceil((len(rows) - len(finished)) / executor.slots))
     ledger.start_heartbeat()
     try:
         while True:
             while len(in_flight) < executor.slots:
-                claimed = ledger.claim(keys, settings.batch)
+                claimed = ledger.claim(keys, batch)
                 if not claimed:
                     break
                 counter += 1

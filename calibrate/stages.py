@@ -105,43 +105,56 @@ def bulk_density(ctx: Context) -> dict:
     c = ctx.campaign
     stage = c.bulk_density
     out = {}
+    searches = {}
     for m in ("pellet", "sinter"):
-        start = c.materials[m]
-        if m not in stage.materials:
-            out[m] = ctx.decide("bulk_density", m, dict(material=m, density=start.density, status="given",
+        if m in stage.materials:
+            # the bracket's two ends go together; then one density per round
+            searches[m] = dict(target=c.experiments.bulk_density[m], history=[], iterations=[],
+                               pending=[float(x) for x in stage.bracket])
+        else:
+            out[m] = ctx.decide("bulk_density", m, dict(material=m, density=c.materials[m].density, status="given",
                                                         reason="not calibrated in this campaign: the starting value",
                                                         iterations=[]))
-            continue
-        target = c.experiments.bulk_density[m]
-        history, iterations = [], []
 
-        def spec(x, seed):
-            return ctx.spec("bulk_density", m, "bulk_density",
-                            dict(material=m, sliding=start.sliding, rolling=start.rolling, density=x), seed)
+    def spec(m, x, seed):
+        start = c.materials[m]
+        return ctx.spec("bulk_density", m, "bulk_density",
+                        dict(material=m, sliding=start.sliding, rolling=start.rolling, density=x), seed)
 
-        # the bracket's two ends go together (one batch on a GPU); then one density at a time
-        pending = [float(x) for x in stage.bracket]
-        while True:
-            step = rules.next_density(history, target, stage.bracket, stage.limits, stage.max_iterations)
+    # the materials' searches advance in lock-step: each round's runs go to the executor together
+    while searches:
+        wanted, steps = {}, {}
+        for m, st in list(searches.items()):
+            step = rules.next_density(st["history"], st["target"], stage.bracket, stage.limits, stage.max_iterations)
             if step["status"] != "iterate":
-                break
-            xs = pending if pending else [step["density"]]
-            pending = []
-            specs = {x: [spec(x, seed) for seed in seeds(stage.replicates)] for x in xs}
-            rows = execute(ctx.ledger, [sp for v in specs.values() for sp in v], ctx.settings,
-                           label=f"bulk density {m} " + ", ".join(f"{x:.0f}" for x in xs))
-            by_key = {r.key: r for r in rows}
-            for x in xs:
-                rs = [by_key[sp.key] for sp in specs[x]]
-                st = _stats_of(rs, "bulk_density")
-                history.append((x, st["mean"]))
-                iterations.append(dict(density=x, how=step["how"], values=kpi_values(rs, "bulk_density"), **st))
-        density = step["best"] if step["best"] is not None else start.density
-        reason = step["reason"] if step["best"] is not None else f"{step['reason']}; the starting value is kept"
-        out[m] = ctx.decide("bulk_density", m, dict(material=m, density=density, status=step["status"], reason=reason,
-                                                    target=[target.mean, target.ci95], iterations=iterations))
-        log.info("bulk density %s: %s (%s)", m, density, reason)
-    return out
+                out[m] = _bulk_decision(ctx, m, step, st)
+                del searches[m]
+                continue
+            xs, st["pending"] = st["pending"] or [step["density"]], []
+            steps[m] = step
+            wanted.update({(m, x): [spec(m, x, seed) for seed in seeds(stage.replicates)] for x in xs})
+        if not wanted:
+            break
+        label = "bulk density " + ", ".join(f"{m} {x:.0f}" for m, x in wanted)
+        rows = execute(ctx.ledger, [sp for v in wanted.values() for sp in v], ctx.settings, label=label)
+        by_key = {r.key: r for r in rows}
+        for (m, x), sps in wanted.items():
+            rs = [by_key[sp.key] for sp in sps]
+            stats = _stats_of(rs, "bulk_density")
+            searches[m]["history"].append((x, stats["mean"]))
+            searches[m]["iterations"].append(dict(density=x, how=steps[m]["how"],
+                                                  values=kpi_values(rs, "bulk_density"), **stats))
+    return {m: out[m] for m in ("pellet", "sinter")}
+
+
+def _bulk_decision(ctx: Context, m: str, step: dict, search: dict) -> dict:
+    start = ctx.campaign.materials[m]
+    density = step["best"] if step["best"] is not None else start.density
+    reason = step["reason"] if step["best"] is not None else f"{step['reason']}; the starting value is kept"
+    target = search["target"]
+    log.info("bulk density %s: %s (%s)", m, density, reason)
+    return ctx.decide("bulk_density", m, dict(material=m, density=density, status=step["status"], reason=reason,
+                                              target=[target.mean, target.ci95], iterations=search["iterations"]))
 
 
 def _density(ctx: Context, material: str) -> float:
@@ -165,22 +178,24 @@ def single(ctx: Context) -> dict:
     c = ctx.campaign
     stage = c.single
     out = {}
+    densities = {m: _density(ctx, m) for m in ("pellet", "sinter")}
+    specs = {(m, rig, s, r): [ctx.spec("single", m, rig, dict(material=m, sliding=s, rolling=r, density=densities[m]),
+                                       seed) for seed in seeds(stage.replicates)]
+             for m in ("pellet", "sinter") for rig in SINGLE_RIGS for s in stage.grids[m][0] for r in stage.grids[m][1]}
+    # both materials' runs at once: the executor packs them by rig
+    all_rows = execute(ctx.ledger, [x for v in specs.values() for x in v], ctx.settings, label="single")
+    by_key = {r.key: r for r in all_rows}
     for m in ("pellet", "sinter"):
-        density = _density(ctx, m)
+        density = densities[m]
         sliding, rolling = stage.grids[m]
-        cells = [(s, r) for s in sliding for r in rolling]
-        specs = {(rig, s, r): [ctx.spec("single", m, rig, dict(material=m, sliding=s, rolling=r, density=density), seed)
-                               for seed in seeds(stage.replicates)]
-                 for rig in SINGLE_RIGS for s, r in cells}
-        rows = execute(ctx.ledger, [x for v in specs.values() for x in v], ctx.settings, label=f"single {m}")
-        by_key = {r.key: r for r in rows}
+        rows = [by_key[x.key] for (mm, *_), v in specs.items() if mm == m for x in v]
         surfaces, tables = {}, {}
         for rig in SINGLE_RIGS:
             shape = (len(sliding), len(rolling))
             table = {k: np.full(shape, math.nan) for k in ("mean", "ci95", "std", "spread", "n", "failed", "suspect")}
             for i, s in enumerate(sliding):
                 for j, r in enumerate(rolling):
-                    st = _stats_of([by_key[x.key] for x in specs[(rig, s, r)]], "aor")
+                    st = _stats_of([by_key[x.key] for x in specs[(m, rig, s, r)]], "aor")
                     for k in table:
                         table[k][i, j] = st[k]
             surfaces[rig] = (table["mean"], table["ci95"])
