@@ -14,6 +14,7 @@ from pathlib import Path
 import click
 
 from .campaign import EXECUTORS, CampaignError
+from .rigs.cli import register
 
 log = logging.getLogger("calibrate")
 
@@ -237,3 +238,6 @@ def experiments(photos, out):
     for line in summary:
         click.echo(line)
     click.echo(f"experiments: {out}")
+
+
+register(main)
