@@ -294,7 +294,11 @@ class DaskExecutor:
             return []
         now = time.monotonic()
         wait_s = max(0.0, min([timeout] + [d - now for _, d in self._futures.values()]))
-        done_set, _ = wait(list(self._futures), timeout=wait_s, return_when="FIRST_COMPLETED")
+        try:
+            wait(list(self._futures), timeout=wait_s, return_when="FIRST_COMPLETED")
+        except TimeoutError:  # nothing finished in time
+            pass
+        done_set = {f for f in self._futures if f.done()}
         out = []
         for future in list(self._futures):
             work, deadline = self._futures[future]

@@ -1,0 +1,38 @@
+"""The same small stage through the serial, process, batch and Dask executors gives the same KPIs."""
+
+import pytest
+
+from calibrate.executors import DaskExecutor, ProcessExecutor, SerialExecutor
+from calibrate.ledger import Ledger
+from calibrate.provenance import open_directory
+from calibrate.runner import Settings
+from calibrate.stages import Context, bulk_density
+
+
+def _stage(directory, campaign_file, executor, batch=1):
+    campaign = open_directory(directory, campaign_file)
+    with Ledger(directory) as ledger:
+        try:
+            decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=batch)))
+        finally:
+            executor.close()
+        runs = {(r.params["density"], r.seed): (r.status, r.kpis["bulk_density"]) for r in ledger.runs()}
+        batches = {r.batch for r in ledger.runs()}
+    return decision, runs, batches
+
+
+@pytest.mark.parametrize("kind", ["processes", "batch", "dask"])
+def test_executors_give_the_serial_kpis(serial_reference, tmp_path, kind):
+    campaign_file, reference, _ = serial_reference
+    ref_decision, ref_runs, ref_batches = _stage(reference, None, SerialExecutor())
+    assert len(ref_runs) == 4 and len(ref_batches) == 4
+    if kind == "processes":
+        executor, batch = ProcessExecutor(workers=2), 1
+    elif kind == "batch":
+        executor, batch = SerialExecutor(), 4
+    else:
+        executor, batch = DaskExecutor(workers=2, processes=True), 1
+    decision, runs, batches = _stage(tmp_path / kind, campaign_file, executor, batch)
+    assert runs == ref_runs                                   # every run's bulk density, exactly
+    assert decision["pellet"]["iterations"] == ref_decision["pellet"]["iterations"]
+    assert len(batches) == (1 if kind == "batch" else 4)      # the bracket's 2 x 2 runs as one batch of 4 worlds
