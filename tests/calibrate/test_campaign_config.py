@@ -29,7 +29,7 @@ def test_shipped_campaigns_load(campaigns_dir):
      r"stages\.single\.replicas is not a known key; allowed: replicates, pellet, sinter, picks_from, refine"),
     ('executor = "processes"', 'executor = "threads"',
      r"execution\.executor = 'threads' is not allowed; one of 'serial', 'processes', 'batch', 'dask'"),
-    ("coarse = 3.0", "coarse = 0.5", r"campaign\.coarse = 0\.5 is not allowed; a number >= 1 and <= 10"),
+    ("coarse = 4.0", "coarse = 0.5", r"campaign\.coarse = 0\.5 is not allowed; a number >= 1 and <= 10"),
     ("bracket = [3500.0, 4500.0]", "bracket = [4500.0, 3500.0]", r"stages\.bulk_density\.bracket .* low < high"),
     ('sliding = [0.3, 0.9], rolling', 'sliding = "0.3:-0.1:0.9", rolling',
      r"stages\.single\.pellet\.sliding = '0\.3:-0\.1:0\.9' is not allowed; step > 0"),
