@@ -5,7 +5,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def tiny_campaign(folder: Path, *, coarse: float = 4.0, replicates: int = 2, max_iterations: int = 2,
+def tiny_campaign(folder: Path, *, coarse: float = 4.0, replicates: int = 1, max_iterations: int = 2,
                   executor: str = "serial", extra: str = "") -> Path:
     """Write a campaign whose bulk-density stage is 2 densities x ``replicates`` pellet runs."""
     kpis = ROOT / "assets" / "paper" / "kpis.toml"

@@ -9,7 +9,7 @@ from campaign_files import tiny_campaign
 
 
 def test_stage_status_report_and_provenance(tmp_path):
-    campaign = tiny_campaign(tmp_path)
+    campaign = tiny_campaign(tmp_path, replicates=2)
     directory = tmp_path / "dir"
     runner = CliRunner()
     result = runner.invoke(main, ["bulk-density", str(directory), "--campaign", str(campaign), "--executor", "processes",

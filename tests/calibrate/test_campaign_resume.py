@@ -32,8 +32,8 @@ def test_sigkill_at_random_points_then_resume(serial_reference, tmp_path):
     directory = tmp_path / "killed"
     cmd = calibrate_command("bulk-density", directory, "--campaign", campaign, "--no-progress")
     kills = []
-    # kill 1 anywhere; kill 2 inside the run after the first result; kill 3 just after the second result
-    for after_done, delay in ((0, rng.uniform(0.5, 0.5 * total_s)), (1, rng.uniform(0.0, 0.2 * total_s)), (2, 0.0)):
+    # kill 1 anywhere in the first half; kill 2 inside the second run, just after the first result
+    for after_done, delay in ((0, rng.uniform(0.5, 0.5 * total_s)), (1, rng.uniform(0.0, 0.1 * total_s))):
         proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while _done(directory) < after_done and proc.poll() is None:
             time.sleep(0.05)

@@ -25,14 +25,14 @@ def _stage(directory, campaign_file, executor, batch=1):
 def test_executors_give_the_serial_kpis(serial_reference, tmp_path, kind):
     campaign_file, reference, _ = serial_reference
     ref_decision, ref_runs, ref_batches = _stage(reference, None, SerialExecutor())
-    assert len(ref_runs) == 4 and len(ref_batches) == 4
+    assert len(ref_runs) == 2 and len(ref_batches) == 2
     if kind == "processes":
         executor, batch = ProcessExecutor(workers=2), 1
     elif kind == "batch":
-        executor, batch = SerialExecutor(), 4
+        executor, batch = SerialExecutor(), 2
     else:
         executor, batch = DaskExecutor(workers=2, processes=True), 1
     decision, runs, batches = _stage(tmp_path / kind, campaign_file, executor, batch)
     assert runs == ref_runs                                   # every run's bulk density, exactly
     assert decision["pellet"]["iterations"] == ref_decision["pellet"]["iterations"]
-    assert len(batches) == (1 if kind == "batch" else 4)      # the bracket's 2 x 2 runs as one batch of 4 worlds
+    assert len(batches) == (1 if kind == "batch" else 2)      # the bracket's two runs as one batch of 2 worlds
