@@ -258,8 +258,9 @@ class Ledger:
 
     # ---------------------------------------------------------- runs
     def ensure(self, specs) -> list[Run]:
-        """Add the runs not yet in the ledger (as pending) and return all of them, in order."""
-        specs = list(specs)
+        """Add the runs not yet in the ledger (as pending) and return them, in order, each once
+        (the same run asked for twice, e.g. by two coinciding picks, is one row)."""
+        specs = list({s.key: s for s in specs}.values())
         now = time.time()
         with self._transaction() as db:
             for s in specs:
@@ -300,7 +301,7 @@ class Ledger:
         """Claim up to ``limit`` claimable rows among ``keys`` (pending, or running under a
         dead owner or an expired lease), all of one rig (the first claimable one's, or
         ``rig``); returns them, now running under this owner."""
-        keys = list(keys)
+        keys = list(dict.fromkeys(keys))
         with self._transaction() as db:
             rows = []
             for i in range(0, len(keys), 500):

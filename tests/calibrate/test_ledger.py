@@ -103,3 +103,13 @@ def test_decisions_round_trip(tmp_path):
         assert a.decision("bulk_density", "pellet")["density"] == 4000.0
         assert a.decision("single", "pellet") is None
         assert list(a.decisions()) == [("bulk_density", "pellet")]
+
+
+def test_a_run_asked_for_twice_is_one_row_claimed_once(tmp_path):
+    specs = _specs(3)
+    with Ledger(tmp_path) as a:
+        rows = a.ensure(specs + specs[:2])          # two coinciding picks ask for the same runs again
+        assert len(rows) == 3
+        keys = [r.key for r in specs + specs[:2]]
+        claimed = a.claim(keys, 10)
+        assert sorted(r.id for r in claimed) == sorted(r.id for r in rows)

@@ -27,3 +27,18 @@ def test_batches_past_their_wall_limit_fail_and_the_stage_decides(tmp_path):
     assert d["status"] == "failed" and d["density"] == 3985.0 and "starting value is kept" in d["reason"]
     assert [it["failed"] for it in d["iterations"]] == [2, 2] and [it["n"] for it in d["iterations"]] == [0, 0]
     assert d["iterations"][0]["errors"] == ["timed out after 0.05 s"]
+
+
+def test_the_same_run_asked_for_twice_is_executed_once(tmp_path):
+    from calibrate.ledger import RunSpec
+    from calibrate.runner import execute
+
+    spec = RunSpec("screen", "P1S1", "bulk_density", {"material": "pellet", "sliding": 0.5, "rolling": 0.3,
+                                                       "density": 4000.0}, seed=1, coarse=4.0)
+    executor = ProcessExecutor(workers=1)
+    with Ledger(tmp_path) as ledger:
+        try:
+            rows = execute(ledger, [spec, spec], Settings(executor, batch=4, timeout_s=0.05))
+        finally:
+            executor.close()
+        assert [(r.status, r.attempts) for r in rows] == [("failed", 1)] and len(ledger.runs()) == 1
