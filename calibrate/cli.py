@@ -30,6 +30,8 @@ def main(verbose):
 
     console = RichHandler(show_time=False, show_path=False)
     console.setLevel(logging.INFO if verbose else logging.WARNING)
+    if not verbose:  # a world's stage warnings go to the ledger and campaign.log, not to the screen
+        console.addFilter(lambda record: record.levelno >= logging.ERROR or not record.name.startswith("calibrate.rigs"))
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", handlers=[console], force=True)
 
 
