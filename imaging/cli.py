@@ -108,6 +108,8 @@ def common_options(func):
                      help="Screen colour for --background key."),
         click.option("--tolerance", type=click.FloatRange(min=0, min_open=True), default=None,
                      help="Keying / plate tolerance [default: 0.25 key, 0.12 plate]."),
+        click.option("--overwrite", is_flag=True,
+                     help="Replace the results of a previous run in the output folder (they are removed first)."),
         click.option("-v", "--verbose", is_flag=True, help="Log diagnostics."),
     ]
     for option in reversed(options):
@@ -115,10 +117,23 @@ def common_options(func):
     return func
 
 
+#: Files an imaging command writes into its output folder (tables, summary, overlays, masks).
+RESULT_PATTERNS = ("aor.csv", "rsd.csv", "summary.json", "*_aor.png", "*_rsd.png", "*_green.png",
+                   "*_material.png", "*_pellet.png", "*_sinter.png", "*_labels.png")
+
+
+def _previous_results(out: Path) -> list:
+    """The files of a previous run in ``out`` (none if it does not exist)."""
+    if not out.is_dir():
+        return []
+    return sorted({p for pattern in RESULT_PATTERNS for p in out.glob(pattern) if p.is_file()})
+
+
 class _Run:
     """Shared setup of a command: scale, ROI, plate, output folder, image list."""
 
-    def __init__(self, folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background="auto"):
+    def __init__(self, folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background="auto",
+                 overwrite=False):
         logging.basicConfig(level=logging.DEBUG if verbose else logging.WARNING, format="%(message)s",
                             handlers=[RichHandler(show_time=False, show_path=False)], force=True)
         if mm_per_px is not None and scale_points is not None:
@@ -154,6 +169,14 @@ class _Run:
                 "files named plate* are background plates, never measured)")
         base = folder.parent if folder.is_file() else folder
         self.out = out if out is not None else base / "imaging"
+        previous = _previous_results(self.out)
+        if previous and not overwrite:
+            raise click.ClickException(
+                f"{self.out} holds the results of a previous run ({', '.join(p.name for p in previous[:3])}"
+                f"{', ...' if len(previous) > 3 else ''}); pass --overwrite to replace them (they are removed first) "
+                "or choose another --out")
+        for p in previous:
+            p.unlink()
         self.out.mkdir(parents=True, exist_ok=True)
 
     def each(self, label):
@@ -208,10 +231,10 @@ def _measure(path, image, func):
 @click.option("--overlay/--no-overlay", default=True, show_default=True, help="Write overlay PNGs.")
 @click.option("--grain-mm", type=click.FloatRange(min=0, min_open=True), default=None,
               help="Typical particle diameter, mm (needs the scale): the fit may scatter by half of it.")
-def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose,
-        kind, band, threshold, overlay, grain_mm):
+def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, overwrite,
+        verbose, kind, band, threshold, overlay, grain_mm):
     """Angle of repose of every image in PATH, a folder or one image (aor.csv, summary.json, *_aor.png)."""
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background, overwrite)
     if grain_mm is not None and run.mm_per_px is None:
         raise click.UsageError("--grain-mm needs the pixel scale (--mm-per-px or --scale-points)")
     rows = []
@@ -246,12 +269,12 @@ def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
 @click.option("--threshold", type=float, callback=_fraction, default=None,
               help="Pellet/sinter luma threshold override.")
 @click.option("--overlay/--no-overlay", default=True, show_default=True, help="Write overlay PNGs.")
-def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose,
-        tile_mm, min_occupancy, origin_mm, ddof, threshold, overlay):
+def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, overwrite,
+        verbose, tile_mm, min_occupancy, origin_mm, ddof, threshold, overlay):
     """Segregation index (RSD of pellets and sinter, Lacey) of every image in PATH, a folder or one image."""
     if mm_per_px is None and scale_points is None:
         raise click.UsageError("rsd needs the pixel scale: give --mm-per-px or --scale-points")
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background, overwrite)
     rows = []
     for path, image, error in run.each("rsd"):
         result = None
@@ -273,9 +296,10 @@ def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
 
 @main.command()
 @common_options
-def segment(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, verbose):
+def segment(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, key_colour, tolerance, overwrite,
+            verbose):
     """Write the masks of every image in PATH: *_green.png, *_material.png, *_pellet.png, *_sinter.png, *_labels.png."""
-    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background)
+    run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background, overwrite)
     failed = {}
     for path, image, error in run.each("segment"):
         if error is None:

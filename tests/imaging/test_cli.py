@@ -187,3 +187,17 @@ def test_reproduce_command_measures_one_file_the_same_way(tmp_path):
     row = _rows(tmp_path / "imaging" / "aor.csv")[0]
     assert float(row["aor_deg"]) == pytest.approx(res.aor_deg, abs=1e-6)
     assert row["status"] == "ok"
+
+
+def test_a_previous_run_is_refused_and_overwrite_replaces_it(ledge_folder, tmp_path):
+    """A second run into the same output folder is refused (nothing is touched); with
+    --overwrite the old results go first, so no stale overlay of a removed image stays."""
+    out = tmp_path / "out"
+    assert CliRunner().invoke(main, ["aor", str(ledge_folder), "--out", str(out)]).exit_code == 0
+    stale = out / "gone_aor.png"
+    stale.write_bytes((out / "aor.csv").read_bytes())
+    again = CliRunner().invoke(main, ["aor", str(ledge_folder), "--out", str(out)])
+    assert again.exit_code != 0 and "--overwrite" in again.output and stale.exists()
+    over = CliRunner().invoke(main, ["aor", str(ledge_folder), "--out", str(out), "--overwrite"])
+    assert over.exit_code == 0, over.output
+    assert not stale.exists() and (out / "aor.csv").exists() and (out / "summary.json").exists()
