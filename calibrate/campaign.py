@@ -259,13 +259,9 @@ def grid_values(where: str, value, lo=0.0, hi=math.inf) -> tuple:
 
 def read_toml(path: Path, what: str = "file") -> dict:
     """A TOML file as a dict; a missing or malformed file raises :class:`CampaignError`."""
-    try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
-    except FileNotFoundError:
-        raise CampaignError(f"{what} {path} does not exist") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise CampaignError(f"{what} {path} is not valid TOML: {exc}") from None
+    from .rigs.config import read_toml as read
+
+    return read(path, what, CampaignError)
 
 
 # ------------------------------------------------------------------ experiments

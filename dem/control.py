@@ -76,9 +76,6 @@ class Control:
     def wall_enabled(self, wall_id: int) -> bool:
         return int(self.arrays.wall_enabled.numpy()[self._wall_index(wall_id)]) != 0
 
-    def motion_started(self, wall_id: int) -> bool:
-        return int(self.arrays.wall_held.numpy()[self._wall_index(wall_id)]) == 0
-
     def freeze(self, worlds):
         """Freeze ``worlds`` (ids): their bodies keep their state and are no longer advanced."""
         w = np.asarray(worlds, dtype=np.int64).reshape(-1)

@@ -24,6 +24,7 @@ from dem.solver import SolverOptions
 
 from .base import GRAVITY, Rig, WorldSetup, mass_balance, rule_dt, set_world_interactions, tidy, world_spheres
 from .config import ConfigError, RigConfig, load_rig_scene
+from .kpis import camera_dict
 from .pouring import add_materials
 from .stages import BatchDriver, WorldRun
 
@@ -117,7 +118,7 @@ def _world_config(rig, cfg, params) -> RigConfig:
     if not isinstance(params, rig.Params):
         raise ConfigError(f"the {rig.name!r} rig takes {rig.Params.__name__} parameters, got {type(params).__name__}")
     changes = dict(materials=params.apply(cfg.materials), seed=params.seed)
-    if isinstance(params, rig.Params) and hasattr(params, "material"):
+    if hasattr(params, "material"):
         changes["material"] = params.material
     return dataclasses.replace(cfg, **changes)
 
@@ -155,7 +156,7 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
     for run, su, wc, p in zip(runs, batch.setups, batch.world_cfgs, batch.params):
         image = render_simulation(sim, su.camera, world=su.world) if render else None
         details = dict(world=su.world, mass_balance=mass_balance(sim, su), info=dict(su.info),
-                       camera=_camera_dict(su.camera), s_range=list(su.s_range), aor_kind=rig.aor_kind,
+                       camera=camera_dict(su.camera), s_range=list(su.s_range), aor_kind=rig.aor_kind,
                        snapshot_steps=dict(run.snapshot_steps), dt=sim.dt, rig=rig.name, coarse=wc.coarse,
                        geometry=dataclasses.asdict(wc.geometry))
         stages = [r.as_dict() for r in run.records]
@@ -190,12 +191,6 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
             res.status = "suspect"
         out.append(res)
     return out
-
-
-def _camera_dict(cam) -> dict:
-    from .kpis import camera_dict
-
-    return camera_dict(cam)
 
 
 def run_batch(rig, params_list, *, device="cpu", coarse: float | None = None, scene=None, out_dir=None,

@@ -23,15 +23,18 @@ class ConfigError(ValueError):
     """A data or scene file has an unknown key or a bad value."""
 
 
-def read_toml(path) -> dict:
+def read_toml(path, what: str = "file", error=None) -> dict:
+    """A TOML file as a dict; a missing or malformed file raises ``error`` (default
+    :class:`ConfigError`) naming ``what`` it is and the path."""
     path = Path(path)
+    error = error or ConfigError
     try:
         with open(path, "rb") as f:
             return tomllib.load(f)
     except FileNotFoundError:
-        raise ConfigError(f"file {path} does not exist") from None
+        raise error(f"{what} {path} does not exist") from None
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path} is not valid TOML: {e}") from None
+        raise error(f"{what} {path} is not valid TOML: {e}") from None
 
 
 def _num(where, v, lo=None, hi=None, lo_open=False, integer=False):

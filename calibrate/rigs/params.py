@@ -134,10 +134,3 @@ def with_density(materials: MaterialSet, name: str, density: float | None) -> Ma
     object.__setattr__(out, "_raw", materials._raw)
     return out
 
-
-def params_from_dict(cls, data: dict):
-    """``cls(**data)`` with nested frictions; errors name the key."""
-    try:
-        return cls(**data)
-    except TypeError as e:
-        raise ConfigError(f"{cls.__name__}: {e}") from None

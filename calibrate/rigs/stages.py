@@ -230,7 +230,7 @@ class WorldRun:
         return dict(
             world=self.world, index=self.index, status=self.status, error=self.error, start_step=self.start_step,
             wake=self.wake, below_since=self.below_since,
-            record=None if self.record is None else self.record.as_dict(), wall0=0.0,
+            record=None if self.record is None else self.record.as_dict(),
             records=[r.as_dict() for r in self.records], snapshot_steps=self.snapshot_steps,
             pourers=[dict(next=p.next, t0=p.t0, inserted=[a.tolist() for a in p.inserted_ids]) for p in su.pourers],
             rng=su.rng.bit_generator.state, info=su.info, struck=list(su.struck),
