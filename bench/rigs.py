@@ -1,7 +1,7 @@
 """Scenes of the paper (design/benchmarks.md): wall seconds per simulated second of each
 rig, at paper scale (coarse 1) by default, on one device, alone or as batches.
 
-    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S]
+    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter]
 
 Runs every rig through all its stages as batches of K worlds (K parameter sets: the
 rig's default point with seeds 1..K; ``--cap`` limits every stage cap to S simulated
@@ -37,6 +37,7 @@ def main():
     ap.add_argument("--batch", default="1", help="comma-separated batch sizes K")
     ap.add_argument("--cap", type=float, default=None, help="limit every stage cap to this many simulated seconds")
     ap.add_argument("--seed", type=int, default=1, help="seed of the first world (world k gets seed + k)")
+    ap.add_argument("--material", default=None, help="material of the single-material rigs (default: the rig's)")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING)
@@ -51,6 +52,8 @@ def main():
                 drain_cap=min(st.drain_cap, a.cap)))
         for k in (int(v) for v in a.batch.split(",")):
             params = [rig.default_params(seed=a.seed + i) for i in range(k)]
+            if a.material is not None and hasattr(params[0], "material"):
+                params = [dataclasses.replace(p, material=a.material) for p in params]
             wp.synchronize()
             t0 = time.perf_counter()
             batch = build_batch(rig, params, cfg, a.device)
@@ -63,7 +66,8 @@ def main():
             kpis = {key: float(np.mean([r.kpis[key] for r in res if key in r.kpis])) for key in rig.kpi_names}
             kpi = " ".join(f"{key}={v:.4g}" for key, v in kpis.items())
             status = ",".join(sorted({r.status for r in res}))
-            print(f"BENCH case=rig-{name} device={a.device} coarse={a.coarse:g} worlds={k} "
+            mat = f" material={params[0].material}" if hasattr(params[0], "material") else ""
+            print(f"BENCH case=rig-{name}{mat} device={a.device} coarse={a.coarse:g} worlds={k} "
                   f"bodies={batch.sim.model.n_bodies} dt={batch.sim.dt:.3g} sim_s={sim_s:.3f} wall_s={wall:.1f} "
                   f"wall_per_sim_s={wall / sim_s:.3g} wall_per_sim_s_per_world={wall / sim_s / k:.3g} "
                   f"build_s={batch.build_s:.1f} total_s={total:.1f} status={status} stages={st} {kpi}", flush=True)

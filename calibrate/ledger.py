@@ -300,7 +300,11 @@ class Ledger:
     def claim(self, keys, limit: int, *, rig: str | None = None) -> list[Run]:
         """Claim up to ``limit`` claimable rows among ``keys`` (pending, or running under a
         dead owner or an expired lease), all of one rig (the first claimable one's, or
-        ``rig``); returns them, now running under this owner."""
+        ``rig``) and of one material (the first claimable one's ``params["material"]``; runs
+        of both materials, a mixture's, form their own group): a rig's time step follows the
+        materials it holds, so a batch that mixed them would step every world at the smallest
+        one and its runs would differ from the same runs alone. Returns them, now running
+        under this owner."""
         keys = list(dict.fromkeys(keys))
         with self._transaction() as db:
             rows = []
@@ -310,12 +314,16 @@ class Ledger:
                     f"SELECT * FROM runs WHERE key IN ({','.join('?' * len(chunk))}) AND status IN ('pending', 'running') "
                     "ORDER BY id", chunk).fetchall()
             chosen = []
+            group = None
             for row in rows:
                 if len(chosen) >= limit or not self._claimable(row):
                     continue
                 if rig is None:
                     rig = row["rig"]
-                if row["rig"] != rig:
+                material = json.loads(row["params"]).get("material")
+                if group is None and row["rig"] == rig:
+                    group = (rig, material)
+                if (row["rig"], material) != group:
                     continue
                 if row["status"] == "running":
                     log.info("reclaiming run %d of %s (owner %s gone or lease expired)", row["id"], row["stage"],

@@ -134,6 +134,9 @@ def build_batch(rig: Rig, params_list, cfg: RigConfig, device="cpu") -> Batch:
     world_cfgs = [_world_config(rig, cfg, p) for p in params_list]
     used = sorted({m for p in params_list for m in p.materials_used})
     dt = cfg.dt if cfg.dt is not None else rule_dt(cfg, used)
+    if cfg.dt is None and len({p.materials_used for p in params_list}) > 1:
+        log.warning("the batch mixes materials %s: every world steps at dt = %.3g s, the smallest one's, so "
+                    "its results differ from the same runs alone (batch one material at a time)", used, dt)
     lo, hi = rig.domain(cfg)
     setups: list[WorldSetup] = []
     for k, wc in enumerate(world_cfgs):

@@ -29,6 +29,19 @@ def test_runs_are_added_once_and_claimed_once(tmp_path):
         assert a.counts() == dict(done=0, failed=0, running=5, left=0, completions=0)
 
 
+def test_a_batch_holds_one_rig_and_one_material(tmp_path):
+    # interleaved: ledge pellet, ledge sinter, bin pellet, ... (the time step follows the material)
+    specs = [RunSpec("single", m, rig, {"material": m, "sliding": 0.3 + 0.1 * i, "rolling": 0.2}, seed=1, coarse=3.0)
+             for i in range(3) for rig in ("ledge", "bin") for m in ("pellet", "sinter")]
+    with Ledger(tmp_path) as a:
+        keys = [r.key for r in a.ensure(specs)]
+        groups = []
+        while claimed := a.claim(keys, 10):
+            groups.append(sorted({(r.rig, r.params["material"]) for r in claimed}) + [len(claimed)])
+        assert groups == [[("ledge", "pellet"), 3], [("ledge", "sinter"), 3], [("bin", "pellet"), 3],
+                          [("bin", "sinter"), 3]]
+
+
 def test_results_are_written_by_the_owner_only(tmp_path):
     with Ledger(tmp_path) as a, Ledger(tmp_path) as b:
         keys = [r.key for r in a.ensure(_specs(2))]
