@@ -80,7 +80,7 @@ def materials_for(materials_file: Path, params: dict) -> dict:
     return data
 
 
-def write_sets(folder: Path, campaign, sets: dict) -> list[Path]:
+def write_sets(folder: Path, campaign, sets: dict, nearest: tuple | None = None) -> list[Path]:
     """Write ``set_NN.toml`` per calibrated set and ``sets.toml``; returns the set files.
 
     Parameters
@@ -90,10 +90,22 @@ def write_sets(folder: Path, campaign, sets: dict) -> list[Path]:
     campaign : Campaign
     sets : dict
         set number -> mixture params.
+    nearest : tuple, optional
+        (number, params, worst deviation in experimental CIs) of the set nearest to the
+        experiments when none agrees: written as ``nearest_set.toml``, marked as not
+        calibrated, and listed in ``sets.toml`` as ``nearest`` (never among ``sets``).
     """
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     files, index = [], []
+    extra = {}
+    if nearest is not None and not sets:
+        n, params, worst = nearest
+        path = folder / "nearest_set.toml"
+        path.write_text(f"# NOT a calibrated set: no set of campaign {campaign.name!r} agrees with every experimental KPI.\n"
+                        f"# Set {n} is the nearest: its worst KPI lies {worst:.2f} experimental CIs from the experiment.\n"
+                        + dumps(materials_for(campaign.materials_file, params)), encoding="utf-8")
+        extra["nearest"] = dict(set=int(n), materials=path.name, worst_deviation_ci=float(worst), agrees=False)
     note = ("demonstration at coarse scale: not a calibration" if campaign.demonstration else "calibrated")
     for n, params in sorted(sets.items()):
         path = folder / f"set_{int(n):02d}.toml"
@@ -106,6 +118,8 @@ def write_sets(folder: Path, campaign, sets: dict) -> list[Path]:
                           sinter=dict(zip(("sliding", "rolling"), params["sinter"])),
                           pellet_sinter=dict(zip(("sliding", "rolling"), params["pellet_sinter"]))))
     text = f"# Calibrated sets of campaign {campaign.name!r} ({note}); friction: [sliding, rolling].\n"
-    (folder / "sets.toml").write_text(text + dumps({"campaign": campaign.name, "demonstration": campaign.demonstration,
-                                                    "sets": index}) if index else text, encoding="utf-8")
+    body = {"campaign": campaign.name, "demonstration": campaign.demonstration, **extra}
+    if index:
+        body["sets"] = index
+    (folder / "sets.toml").write_text(text + dumps(body), encoding="utf-8")
     return files

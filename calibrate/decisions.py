@@ -334,7 +334,24 @@ def calibrated_sets(results: dict, experiments: dict, rule: str = "mean") -> dic
     Returns
     -------
     dict
-        ``pass``: set -> {kpi -> bool}; ``calibrated``: the sets passing all.
+        ``pass``: set -> {kpi -> bool}; ``calibrated``: the sets passing all; ``deviation``:
+        set -> its worst |mean - experiment| / experimental CI over the KPIs (NaN: a KPI
+        without a finished run); ``nearest``: the set of least worst deviation (None if no
+        set has every KPI), a candidate to look at when none passes, never a calibrated set.
+
+    Examples
+    --------
+    >>> e = {"aor": Estimate(30.0, 2.0), "rsd": Estimate(0.16, 0.02)}
+    >>> r = {1: {"aor": replicate_stats([35, 36]), "rsd": replicate_stats([0.15, 0.17])},
+    ...      2: {"aor": replicate_stats([33, 33]), "rsd": replicate_stats([0.20, 0.21])}}
+    >>> v = calibrated_sets(r, e)
+    >>> v["calibrated"], v["nearest"], round(v["deviation"][1], 2), round(v["deviation"][2], 2)
+    ([], 2, 2.75, 2.25)
     """
     verdict = {n: {k: judge(v[k]["mean"], v[k]["ci95"], e, rule) for k, e in experiments.items()} for n, v in results.items()}
-    return {"pass": verdict, "calibrated": [n for n, v in verdict.items() if all(v.values())]}
+    deviation = {n: float(np.max([abs(v[k]["mean"] - e.mean) / e.ci95 for k, e in experiments.items()]))
+                 for n, v in results.items()}  # NaN if any KPI has no finished run
+    finite = [n for n, d in deviation.items() if math.isfinite(d)]
+    nearest = min(finite, key=lambda n: (deviation[n], n)) if finite else None
+    return {"pass": verdict, "calibrated": [n for n, v in verdict.items() if all(v.values())], "deviation": deviation,
+            "nearest": nearest}

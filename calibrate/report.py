@@ -237,17 +237,25 @@ def write_report(directory) -> Path:
         d = by_stage["mixture"]["matrix"]
         parts.append(f"<h2>4. Pellet-sinter friction matrix</h2><img src='{mixture_figure(d, folder)}'>"
                      f"<p>{html.escape(d['reason'])}</p>")
-        rows = []
-        for n in d["calibrated"]:
+        def set_row(n):
             x = d["sets"][str(n)]
             p = x["params"]
-            rows.append([n, _fmt(p["pellet_density"], 5), _fmt(p["sinter_density"], 5), f"{p['pellet']}",
-                         f"{p['sinter']}", f"{p['pellet_sinter']}",
-                         *(f"{_fmt(x[k]['mean'])} +- {_fmt(x[k]['ci95'], 2)}" for k in ("aor", "rsd_pellet", "rsd_sinter"))])
+            return [n, _fmt(p["pellet_density"], 5), _fmt(p["sinter_density"], 5), f"{p['pellet']}",
+                    f"{p['sinter']}", f"{p['pellet_sinter']}",
+                    *(f"{_fmt(x[k]['mean'])} +- {_fmt(x[k]['ci95'], 2)}" for k in ("aor", "rsd_pellet", "rsd_sinter"))]
+
+        head = ["set", "pellet density", "sinter density", "pellet [sliding, rolling]", "sinter [sliding, rolling]",
+                "pellet-sinter", "mixture AoR", "RSD pellet", "RSD sinter"]
         parts.append("<h2>Calibrated sets</h2>")
-        parts.append(_table(["set", "pellet density", "sinter density", "pellet [sliding, rolling]",
-                             "sinter [sliding, rolling]", "pellet-sinter", "mixture AoR", "RSD pellet", "RSD sinter"], rows)
-                     if rows else "<p>none</p>")
+        if d["calibrated"]:
+            parts.append(_table(head, [set_row(n) for n in d["calibrated"]]))
+        else:
+            parts.append("<p class='warn'>none: no set agrees with every experimental KPI.</p>")
+            near = d.get("nearest")
+            if near is not None:
+                parts.append(f"<p>Nearest set, <b>not calibrated</b> (its worst KPI is "
+                             f"{d['deviation'][str(near)]:.2f} experimental CIs off; calibrated/nearest_set.toml):</p>")
+                parts.append(_table(head, [set_row(near)]))
         parts.append("<p>files: " + ", ".join(html.escape(f) for f in d["files"]) + "</p>")
     parts.append("<h2>Run-to-run spread of the replicates</h2>")
     parts.append(_table(["stage", "rig", "KPI", "points", "replicates", "median spread (max-min)", "largest spread",

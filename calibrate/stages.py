@@ -295,14 +295,20 @@ def mixture(ctx: Context) -> dict:
     by_key = {r.key: r for r in rows}
     stats = {n: {k: _stats_of([by_key[x.key] for x in sp], k) for k in MIXTURE_KPIS} for n, sp in specs.items()}
     verdict = rules.calibrated_sets(stats, {k: c.experiments.mixture[k] for k in MIXTURE_KPIS}, c.rule)
-    files = write_sets(ctx.directory / "calibrated", c, {n: sets[n] for n in verdict["calibrated"]})
+    near = verdict["nearest"]
+    files = write_sets(ctx.directory / "calibrated", c, {n: sets[n] for n in verdict["calibrated"]},
+                       nearest=None if near is None else (near, sets[near], verdict["deviation"][near]))
     data = dict(combination=sd["best"], sliding=list(c.mixture.sliding), rolling=list(c.mixture.rolling),
                 sets={str(n): dict(params=sets[n], **stats[n]) for n in sets},
                 experiments={k: [c.experiments.mixture[k].mean, c.experiments.mixture[k].ci95] for k in MIXTURE_KPIS},
                 rule=c.rule, **{"pass": {str(n): v for n, v in verdict["pass"].items()}},
-                calibrated=verdict["calibrated"], files=[str(f) for f in files],
+                calibrated=verdict["calibrated"], files=[str(f) for f in files], nearest=near,
+                deviation={str(n): d for n, d in verdict["deviation"].items()},
                 reason=(f"{len(verdict['calibrated'])} of {len(sets)} sets agree with all three KPIs"
-                        if verdict["calibrated"] else f"none of {len(sets)} sets agrees with all three KPIs"))
+                        if verdict["calibrated"] else
+                        f"none of {len(sets)} sets agrees with all three KPIs" + (
+                            "" if near is None else f"; set {near} is the nearest (worst KPI "
+                            f"{verdict['deviation'][near]:.2f} experimental CIs off), not a calibrated set")))
     log.info("mixture: %s", data["reason"])
     return ctx.decide("mixture", "matrix", data)
 

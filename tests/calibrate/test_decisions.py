@@ -135,3 +135,15 @@ def test_mixture_sets_pass_only_inside_all_three_cis():
     out = calibrated_sets({1: good, 2: bad_rsd, 3: bad_aor, 4: good}, exp)
     assert out["calibrated"] == [1, 4]
     assert out["pass"][2] == {"aor": True, "rsd_pellet": False, "rsd_sinter": True}
+
+
+def test_when_no_set_passes_the_nearest_is_named_and_not_calibrated():
+    exp = {"aor": Estimate(30.34, 2.71), "rsd_pellet": Estimate(0.165, 0.023), "rsd_sinter": Estimate(0.164, 0.04)}
+    base = {"aor": replicate_stats([30, 31]), "rsd_pellet": replicate_stats([0.16, 0.17]), "rsd_sinter": replicate_stats([0.15])}
+    far_aor = dict(base, aor=replicate_stats([40.0, 41.0]))               # (40.5 - 30.34) / 2.71 = 3.75 CIs
+    far_rsd = dict(base, rsd_pellet=replicate_stats([0.23, 0.24]))        # (0.235 - 0.165) / 0.023 = 3.04 CIs
+    none_run = dict(base, rsd_sinter=replicate_stats([]))
+    out = calibrated_sets({1: far_aor, 2: far_rsd, 3: none_run}, exp)
+    assert out["calibrated"] == [] and out["nearest"] == 2
+    assert abs(out["deviation"][1] - 10.16 / 2.71) < 1e-9 and abs(out["deviation"][2] - 0.07 / 0.023) < 1e-9
+    assert out["deviation"][3] != out["deviation"][3]                      # NaN: never the nearest
