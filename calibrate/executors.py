@@ -32,6 +32,10 @@ log = logging.getLogger(__name__)
 #: device is ``cuda``; each Dask worker of a GPU LocalCluster gets its own.
 DEVICE_ENV = "SEGCAL_DEVICE"
 
+#: Seconds past a batch's wall limit after which a worker process (or Dask task) that has not
+#: answered is killed (cancelled): the batch itself fails its unfinished worlds at the limit.
+KILL_GRACE_S = 60.0
+
 
 @dataclass(frozen=True)
 class BatchWork:
@@ -85,7 +89,8 @@ def execute_batch(work: BatchWork) -> list[dict]:
         rig = get_rig(work.rig)
         params = [_params(rig, values) for _, values in work.runs]
         t0 = time.perf_counter()
-        results = run_batch(rig, params, device=device, coarse=work.coarse, scene=work.scene)
+        results = run_batch(rig, params, device=device, coarse=work.coarse, scene=work.scene,
+                            wall_limit_s=work.timeout_s)
         wall = time.perf_counter() - t0
     except Exception as exc:  # a batch that raised: its runs fail, the campaign goes on
         log.warning("batch %s raised: %s", work.label, exc)
@@ -105,7 +110,8 @@ def execute_batch(work: BatchWork) -> list[dict]:
 
 
 class SerialExecutor:
-    """Batches in this process, one at a time (no wall limit: a rig's stage caps bound a run)."""
+    """Batches in this process, one at a time (a batch's worlds still running at its wall
+    limit, ``timeout_s``, fail as timed out; the others keep their results)."""
 
     slots = 1
 
@@ -183,7 +189,9 @@ class ProcessExecutor:
         else:
             raise RuntimeError("no free worker: submit at most `slots` batches at a time")
         worker.work = work
-        worker.deadline = time.monotonic() + work.timeout_s
+        # the batch stops its own worlds at timeout_s (keeping the finished ones); the kill
+        # is the backstop for a worker that hangs
+        worker.deadline = time.monotonic() + work.timeout_s + KILL_GRACE_S
         worker.conn.send(work)
 
     def _replace(self, worker, reason):
@@ -217,7 +225,8 @@ class ProcessExecutor:
                 worker.proc.join()
                 done.append(self._replace(worker, f"worker process died (exit code {worker.proc.exitcode})"))
             elif time.monotonic() > worker.deadline:
-                done.append(self._replace(worker, f"timed out after {worker.work.timeout_s:g} s"))
+                done.append(self._replace(worker, f"timed out after {worker.work.timeout_s:g} s (killed "
+                                                  f"{KILL_GRACE_S:g} s later)"))
         return done
 
     def close(self):
@@ -284,7 +293,7 @@ class DaskExecutor:
     def submit(self, work: BatchWork):
         """Submit a batch as one task."""
         future = self.client.submit(execute_batch, work, pure=False, key=f"batch-{work.label}")
-        self._futures[future] = (work, time.monotonic() + work.timeout_s)
+        self._futures[future] = (work, time.monotonic() + work.timeout_s + KILL_GRACE_S)
 
     def poll(self, timeout: float) -> list:
         """Tasks finished within ``timeout`` s, or cancelled past their wall limit."""

@@ -197,7 +197,7 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
 
 
 def run_batch(rig, params_list, *, device="cpu", coarse: float | None = None, scene=None, out_dir=None,
-              progress=None, snapshots: bool = False, **config_changes) -> list:
+              progress=None, snapshots: bool = False, wall_limit_s: float | None = None, **config_changes) -> list:
     """Run the parameter sets of ``params_list`` as worlds of one model of ``rig``.
 
     Parameters
@@ -216,6 +216,8 @@ def run_batch(rig, params_list, *, device="cpu", coarse: float | None = None, sc
         ``snapshots.h5`` of the whole batch with ``snapshots=True``).
     progress : callable, optional
         ``progress(driver)`` after every advance (see :class:`~calibrate.rigs.stages.BatchDriver`).
+    wall_limit_s : float, optional
+        Wall seconds of simulation after which the worlds still running fail as timed out.
     **config_changes
         Other fields of :class:`~calibrate.rigs.config.RigConfig` (``stages``, ``dt``, ...).
 
@@ -231,17 +233,19 @@ def run_batch(rig, params_list, *, device="cpu", coarse: float | None = None, sc
     cfg = base_config(rig, scene, coarse, **config_changes)
     batch = build_batch(rig, params_list, cfg, device)
     out = BatchOutput(out_dir, batch, snapshots=snapshots) if out_dir is not None else None
-    results = drive(batch, out, progress)
+    results = drive(batch, out, progress, wall_limit_s=wall_limit_s)
     if out is not None:
         out.write_worlds(results)
     return results
 
 
-def drive(batch: Batch, out=None, progress=None) -> list:
+def drive(batch: Batch, out=None, progress=None, wall_limit_s: float | None = None) -> list:
     """Run every world of ``batch`` through its stages (snapshots to ``out``, a
-    :class:`~calibrate.rigs.output.BatchOutput`, if given); returns the WorldResults."""
+    :class:`~calibrate.rigs.output.BatchOutput`, if given; worlds still running after
+    ``wall_limit_s`` wall seconds fail as timed out); returns the WorldResults."""
     runs = batch.world_runs()
-    driver = BatchDriver(batch.sim, runs, out.writer if out else None, batch.cfg.output_interval, progress)
+    driver = BatchDriver(batch.sim, runs, out.writer if out else None, batch.cfg.output_interval, progress,
+                         wall_limit_s=wall_limit_s)
     t0 = time.perf_counter()
     try:
         driver.start()

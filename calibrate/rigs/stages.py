@@ -280,12 +280,19 @@ class BatchDriver:
     stop : callable, optional
         ``stop() -> bool`` asked after every advance: True ends the run early with a
         snapshot (an interrupt); the run can be continued from it.
+    wall_limit_s : float, optional
+        Wall seconds from :meth:`run`'s start after which every world still running fails
+        ("timed out", with the simulated time reached); the others keep their results.
     """
 
-    def __init__(self, sim, worlds, writer=None, output_interval: float = 0.1, progress=None, stop=None):
+    def __init__(self, sim, worlds, writer=None, output_interval: float = 0.1, progress=None, stop=None,
+                 wall_limit_s: float | None = None):
         if len(worlds) != sim.model.n_worlds:
             raise ValueError(f"{len(worlds)} world runs for a model of {sim.model.n_worlds} worlds")
+        if wall_limit_s is not None and not wall_limit_s > 0:
+            raise ValueError(f"wall_limit_s = {wall_limit_s!r} is not allowed; a positive number of seconds or None")
         self.sim, self.worlds, self.writer, self.progress, self.stop = sim, list(worlds), writer, progress, stop
+        self.wall_limit_s = wall_limit_s
         self.n_out = max(1, int(round(output_interval / sim.dt)))
         self._ke = None
         self._ended_now = []
@@ -321,8 +328,10 @@ class BatchDriver:
         self._snapshot_if_ended()
 
     def run(self):
-        """Advance until every world is done or failed (or ``stop()`` says so)."""
+        """Advance until every world is done or failed (or ``stop()`` says so, or the wall
+        limit is reached)."""
         sim = self.sim
+        deadline = None if self.wall_limit_s is None else time.monotonic() + self.wall_limit_s
         while any(w.running for w in self.worlds):
             step = sim.state.step
             next_out = (step // self.n_out + 1) * self.n_out
@@ -340,6 +349,12 @@ class BatchDriver:
                 self.write()
             if self.progress is not None:
                 self.progress(self)
+            if deadline is not None and time.monotonic() > deadline and any(w.running for w in self.worlds):
+                for w in self.worlds:
+                    if w.running:
+                        w.fail(self, f"timed out after {self.wall_limit_s:g} s", step=now, time=sim.time)
+                self._snapshot_if_ended()
+                return
             if self.stop is not None and any(w.running for w in self.worlds) and self.stop():
                 self.interrupted = True
                 if self.writer is not None and not wrote and now % self.n_out != 0:

@@ -13,7 +13,7 @@ def test_batches_past_their_wall_limit_fail_and_the_stage_decides(tmp_path):
     executor = ProcessExecutor(workers=2)
     with Ledger(tmp_path / "dir") as ledger:
         try:
-            # a wall limit no batch can meet: each worker is killed and its runs fail
+            # a wall limit no batch can meet: each batch fails its worlds at the limit
             decision = bulk_density(Context(campaign, tmp_path / "dir", ledger, Settings(executor, timeout_s=0.05)))
         finally:
             executor.close()
@@ -27,6 +27,18 @@ def test_batches_past_their_wall_limit_fail_and_the_stage_decides(tmp_path):
     assert d["status"] == "failed" and d["density"] == 3985.0 and "starting value is kept" in d["reason"]
     assert [it["failed"] for it in d["iterations"]] == [2, 2] and [it["n"] for it in d["iterations"]] == [0, 0]
     assert d["iterations"][0]["errors"] == ["timed out after 0.05 s"]
+
+
+def test_an_in_process_batch_past_its_wall_limit_fails_its_worlds_where_they_stood(tmp_path):
+    from calibrate.executors import BatchWork, execute_batch
+
+    runs = tuple((i, {"material": "pellet", "sliding": 0.5, "rolling": 0.3, "density": 4000.0, "seed": i})
+                 for i in (1, 2))
+    out = execute_batch(BatchWork("t", "bulk_density", runs, coarse=4.0, scene=None, device="cpu", timeout_s=0.05))
+    assert [r["run_id"] for r in out] == [1, 2]
+    assert all(r["status"] == "failed" and r["error"] == "timed out after 0.05 s" for r in out)
+    # stopped where it stood: simulated some steps, far from a finished fill
+    assert all(0.0 < r["sim_time"] < 1.0 for r in out)
 
 
 def test_the_same_run_asked_for_twice_is_executed_once(tmp_path):
