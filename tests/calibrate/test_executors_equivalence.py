@@ -21,7 +21,7 @@ def _stage(directory, campaign_file, executor, batch=1):
     return decision, runs, batches
 
 
-@pytest.mark.parametrize("kind", ["processes", "batch", "dask"])
+@pytest.mark.parametrize("kind", ["processes", "batch", "dask", "scheduler"])
 def test_executors_give_the_serial_kpis(serial_reference, tmp_path, kind):
     campaign_file, reference, _ = serial_reference
     ref_decision, ref_runs, ref_batches = _stage(reference, None, SerialExecutor())
@@ -30,9 +30,21 @@ def test_executors_give_the_serial_kpis(serial_reference, tmp_path, kind):
         executor, batch = ProcessExecutor(workers=2), 1
     elif kind == "batch":
         executor, batch = SerialExecutor(), 2
-    else:
+    elif kind == "dask":
         executor, batch = DaskExecutor(workers=2, processes=True), 1
-    decision, runs, batches = _stage(tmp_path / kind, campaign_file, executor, batch)
+    else:  # an existing scheduler (the user's cluster): the executor connects and leaves it running
+        from dask.distributed import LocalCluster
+
+        cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+        executor, batch = DaskExecutor(scheduler=cluster.scheduler_address), 1
+        assert executor.slots == 2
+    try:
+        decision, runs, batches = _stage(tmp_path / kind, campaign_file, executor, batch)
+        if kind == "scheduler":
+            assert cluster.status.name == "running" and len(cluster.scheduler_info["workers"]) == 2
+    finally:
+        if kind == "scheduler":
+            cluster.close()
     assert runs == ref_runs                                   # every run's bulk density, exactly
     assert decision["pellet"]["iterations"] == ref_decision["pellet"]["iterations"]
     assert len(batches) == (1 if kind == "batch" else 2)      # the bracket's two runs as one batch of 2 worlds
