@@ -156,11 +156,12 @@ def world_spheres(model, state_or_snap, world: int) -> tuple[np.ndarray, np.ndar
 
 
 def rule_dt(cfg, materials_used) -> float:
-    """The rig's time step when the scene gives none: 0.2 of the Rayleigh time of the
-    smallest sphere the sieve data allow (coarse-grained; for sinter the smallest sphere
-    of the smallest clump), at the materials file's densities. It depends on neither the
-    seed nor the calibrated values, so a world has the same time step alone and in any
-    batch."""
+    """The rig's time step when the scene gives none: ``cfg.rayleigh_fraction`` (default
+    0.2, ``[options] rayleigh_fraction`` of a scene) of the Rayleigh time of the smallest
+    sphere the sieve data allow (coarse-grained; for sinter the smallest sphere of the
+    smallest clump), at the materials file's densities. It depends on neither the seed nor
+    the calibrated values, so a world has the same time step alone and in any batch of its
+    material."""
     from dem.clump import sinter_template
     from dem.timestep import rayleigh_time
 
@@ -175,7 +176,7 @@ def rule_dt(cfg, materials_used) -> float:
             s = (math.pi * d**3 / 6.0 / vol) ** (1.0 / 3.0)
             r = float(np.min(rad)) * s
         out.append(rayleigh_time(r, spec.density, spec.shear_modulus, spec.poisson))
-    return 0.2 * min(out)
+    return cfg.rayleigh_fraction * min(out)
 
 
 def _union_volume_estimate(offsets, radii) -> float:

@@ -396,6 +396,7 @@ class RigConfig:
     mm_per_px: float | None = None
     output_interval: float = 0.1
     dt: float | None = None
+    rayleigh_fraction: float = 0.2
 
     def __post_init__(self):
         if self.kind not in RIG_TYPES:
@@ -403,6 +404,7 @@ class RigConfig:
         _num("rig.coarse", self.coarse, 0.1, 20.0)
         _num("rig.seed", self.seed, 0, integer=True)
         _pos("output.interval", self.output_interval)
+        _num("options.rayleigh_fraction", self.rayleigh_fraction, 0.01, 0.4)
         if self.mm_per_px is not None:
             _pos("camera.mm_per_px", self.mm_per_px)
         needed = self.geometry.layers if self.kind == "bin_mixture" else (self.material,)
@@ -453,13 +455,17 @@ def rig_config_from_dict(data: dict, base_dir: Path = Path("."), source: str = "
     if set(out) - {"interval_s"}:
         raise ConfigError(f"{source}: [output] allows only interval_s")
     opts = data.get("options", {})
-    if set(opts) - {"dt"}:
-        raise ConfigError(f"{source}: [options] allows only dt")
+    if set(opts) - {"dt", "rayleigh_fraction"}:
+        raise ConfigError(f"{source}: [options] unknown keys {sorted(set(opts) - {'dt', 'rayleigh_fraction'})}; "
+                          "allowed: dt (s), rayleigh_fraction (of the smallest sphere's Rayleigh time, 0.01 to 0.4)")
+    if "dt" in opts and "rayleigh_fraction" in opts:
+        raise ConfigError(f"{source}: [options] gives both dt and rayleigh_fraction; give one")
     try:
         return RigConfig(kind=kind, materials=mats, geometry=geometry, material=rig.get("material", "pellet"),
                          coarse=rig.get("coarse", 1.0), seed=rig.get("seed", 1), stages=stages,
                          mm_per_px=cam.get("mm_per_px"), output_interval=out.get("interval_s", 0.1),
-                         dt=None if "dt" not in opts else _pos("options.dt", opts["dt"]))
+                         dt=None if "dt" not in opts else _pos("options.dt", opts["dt"]),
+                         rayleigh_fraction=opts.get("rayleigh_fraction", 0.2))
     except TypeError as e:
         raise ConfigError(f"{source}: {e}") from None
 

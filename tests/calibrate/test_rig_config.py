@@ -93,10 +93,27 @@ def test_bad_rig_scene_values_name_the_key(data, msg):
     ({"rig": {"type": "ledge", "seed": -2}}, r"rig\.seed = -2 is not allowed; it must be >= 0"),
     ({"rig": {"type": "ledge"}, "output": {"interval_s": 0}}, r"output\.interval = 0 is not allowed; it must be > 0"),
     ({"rig": {"type": "ledge"}, "output": {"interval_s": "often"}}, r"output\.interval = 'often' is not allowed; a finite number"),
+    ({"rig": {"type": "ledge"}, "options": {"rayleigh_fraction": 0.5}},
+     r"options\.rayleigh_fraction = 0\.5 is not allowed; it must lie in \[0\.01, 0\.4\]"),
+    ({"rig": {"type": "ledge"}, "options": {"dt": 1e-5, "rayleigh_fraction": 0.3}}, r"gives both dt and rayleigh_fraction"),
+    ({"rig": {"type": "ledge"}, "options": {"step": 1e-5}}, r"unknown keys \['step'\]; allowed: dt \(s\), rayleigh_fraction"),
 ])
 def test_bad_rig_scene_values_state_the_allowed_range(data, msg):
     with pytest.raises(ConfigError, match=msg):
         rig_config_from_dict(data)
+
+
+def test_rule_time_step_is_the_fraction_of_the_smallest_rayleigh_time():
+    from calibrate.rigs.base import rule_dt
+    from dem.timestep import rayleigh_time
+
+    base = rig_config_from_dict({"rig": {"type": "ledge", "coarse": 3.0}})
+    faster = rig_config_from_dict({"rig": {"type": "ledge", "coarse": 3.0}, "options": {"rayleigh_fraction": 0.35}})
+    p = base.materials.materials["pellet"]
+    r = 0.5 * p.sieve.scaled(3.0).d_min
+    assert rule_dt(base, ["pellet"]) == pytest.approx(0.2 * rayleigh_time(r, p.density, p.shear_modulus, p.poisson), rel=1e-12)
+    assert rule_dt(faster, ["pellet"]) == pytest.approx(1.75 * rule_dt(base, ["pellet"]), rel=1e-12)
+    assert rule_dt(base, ["pellet", "sinter"]) == rule_dt(base, ["sinter"]) < rule_dt(base, ["pellet"])
 
 
 def test_geometry_override_converts_mm():
