@@ -1,7 +1,7 @@
 """Scenes of the paper (design/benchmarks.md): wall seconds per simulated second of each
 rig, at paper scale (coarse 1) by default, on one device, alone or as batches.
 
-    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter]
+    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE]
 
 Runs every rig through all its stages as batches of K worlds (K parameter sets: the
 rig's default point with seeds 1..K; ``--cap`` limits every stage cap to S simulated
@@ -37,6 +37,7 @@ def main():
     ap.add_argument("--batch", default="1", help="comma-separated batch sizes K")
     ap.add_argument("--cap", type=float, default=None, help="limit every stage cap to this many simulated seconds")
     ap.add_argument("--seed", type=int, default=1, help="seed of the first world (world k gets seed + k)")
+    ap.add_argument("--scene", default=None, help="a rig scene file whose settings replace the packaged scene's")
     ap.add_argument("--material", default=None, help="material of the single-material rigs (default: the rig's)")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
@@ -44,7 +45,7 @@ def main():
     init_warp(a.device)
     for name in a.rigs.split(","):
         rig = get_rig(name)
-        cfg = base_config(rig, coarse=a.coarse)
+        cfg = base_config(rig, a.scene, a.coarse)
         if a.cap is not None:
             st = cfg.stages
             cfg = dataclasses.replace(cfg, stages=dataclasses.replace(

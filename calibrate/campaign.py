@@ -138,7 +138,7 @@ class MixtureStage:
 @dataclass(frozen=True)
 class Execution:
     """Where the runs go: executor, workers (0 = one per core), worlds per batch (0 = a
-    stage's runs split evenly over the workers), device, Dask scheduler address (None = a
+    stage's runs of each rig and material split evenly over the workers), device, Dask scheduler address (None = a
     LocalCluster), per-batch wall limit (s), lease (s)."""
 
     executor: str = "processes"

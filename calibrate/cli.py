@@ -42,7 +42,7 @@ def _execution_options(func):
         click.option("--workers", type=click.IntRange(min=0), default=None,
                      help="Processes or LocalCluster workers (0 = one per core)."),
         click.option("--batch", type=click.IntRange(min=0), default=None,
-                     help="Runs per batch (worlds of one model); 0 = a stage's runs split evenly over the workers."),
+                     help="Runs per batch (worlds of one model); 0 = the runs of each rig and material of a stage split evenly over the workers."),
         click.option("--device", default=None, help="cpu, cuda (each worker its own card) or cuda:N."),
         click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (executor dask)."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, min_open=True), default=None,

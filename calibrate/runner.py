@@ -22,8 +22,8 @@ log = logging.getLogger(__name__)
 
 @dataclass
 class Settings:
-    """How a command executes: executor object, worlds per batch (0: a stage's runs split
-    evenly over the executor's slots), device, batch wall limit (s)."""
+    """How a command executes: executor object, worlds per batch (0: a stage's runs of each
+    rig and material split evenly over the executor's slots), device, batch wall limit (s)."""
 
     executor: object
     batch: int = 1
@@ -73,12 +73,23 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
     in_flight = {}
     counter = 0
     version = code_version()
-    batch = settings.batch or max(1, math.ceil((len(rows) - len(finished)) / executor.slots))
+    # batches hold one rig and one material (the ledger's claim); with batch = 0 each such
+    # group's runs are split evenly over the executor's slots, so that every slot works on
+    # every group and none is left with the costliest group alone at the end
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r.rig, r.params.get("material")), []).append(r)
+    plan = [([r.key for r in g], settings.batch or max(1, math.ceil(sum(r.key not in finished for r in g) / executor.slots)))
+            for g in groups.values()]
     ledger.start_heartbeat()
     try:
         while True:
             while len(in_flight) < executor.slots:
-                claimed = ledger.claim(keys, batch)
+                claimed = []
+                for group_keys, batch in plan:
+                    claimed = ledger.claim(group_keys, batch)
+                    if claimed:
+                        break
                 if not claimed:
                     break
                 counter += 1

@@ -54,3 +54,25 @@ def test_the_same_run_asked_for_twice_is_executed_once(tmp_path):
         finally:
             executor.close()
         assert [(r.status, r.attempts) for r in rows] == [("failed", 1)] and len(ledger.runs()) == 1
+
+
+def test_batch_zero_splits_each_rig_and_material_evenly_over_the_slots(tmp_path):
+    from calibrate.executors import SerialExecutor
+    from calibrate.ledger import RunSpec
+    from calibrate.runner import execute
+
+    specs = [RunSpec("bulk_density", m, "bulk_density", {"material": m, "sliding": 0.5, "rolling": 0.3,
+                                                         "density": 3900.0 + i}, seed=1, coarse=4.0)
+             for m in ("pellet", "sinter") for i in range(3)]
+    executor = SerialExecutor()
+    executor.slots = 2                    # two batches in flight, run one after the other
+    with Ledger(tmp_path) as ledger:
+        rows = execute(ledger, specs, Settings(executor, batch=0, timeout_s=0.05))   # every batch times out at once
+        by_batch = {}
+        for r in rows:
+            by_batch.setdefault(r.batch, set()).add(r.params["material"])
+            assert r.status == "failed" and r.error == "timed out after 0.05 s"
+        sizes = sorted((next(iter(m)), sum(r.batch == b for r in rows)) for b, m in by_batch.items())
+    # 3 runs per material over 2 slots: batches of 2 and 1, never a mixed one
+    assert all(len(m) == 1 for m in by_batch.values())
+    assert sizes == [("pellet", 1), ("pellet", 2), ("sinter", 1), ("sinter", 2)]
