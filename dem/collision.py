@@ -216,9 +216,11 @@ def _search(
 
 @wp.kernel
 def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32), n: wp.int32,
-                nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32)):
+                nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32), builds: wp.array(dtype=wp.int32)):
     """The list's length after the scan of the counts; raise the (sticky) overflow flag if
-    it exceeds the capacity (the length of ``nbr``)."""
+    it exceeds the capacity (the length of ``nbr``); count the build (on the device, since a
+    captured run decides its rebuilds there)."""
+    builds[0] = builds[0] + 1
     total = offsets[n - 1] + counts[n - 1]
     status[TOTAL] = total
     if total > nbr.shape[0]:
@@ -308,11 +310,11 @@ class PairList:
         self._old_counts = wp.zeros(ns, dtype=wp.int32, device=dev)
         self.status = wp.zeros(2, dtype=wp.int32, device=dev)
         self._cursor = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
         self.capacity = 0
         self.nbr = self._old_nbr = None
         self._old_xi = self._old_mr = None
         self._allocate(max(int(capacity) if capacity is not None else ns, 1))
-        self.builds = 0
         self.overflows = 0
         self.valid = False
 
@@ -338,6 +340,15 @@ class PairList:
         if capacity > self.capacity:
             self._allocate(int(capacity))
             self.valid = False
+
+    @property
+    def builds(self) -> int:
+        """Rebuilds so far (counted on the device: a read)."""
+        return int(self._builds.numpy()[0])
+
+    @builds.setter
+    def builds(self, value: int):
+        self._builds.assign(np.array([int(value)], dtype=np.int32))
 
     @property
     def total(self) -> int:
@@ -375,13 +386,12 @@ class PairList:
         if L.serial:  # one pass: count and list at a running cursor (the offsets come out scanned)
             self._cursor.zero_()
             L.chunked(_search, ns, self._search_args(state, APPEND))
-            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
+            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
         else:  # count, scan, list
             L.chunked(_search, ns, self._search_args(state, COUNT))
             wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
-            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status])
+            L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
             L.chunked(_search, ns, self._search_args(state, FILL))
-        self.builds += 1
         self.valid = True
         return self.recover(state) if check else False
 

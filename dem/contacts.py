@@ -174,9 +174,12 @@ def _local_time(ctl: Prescribed, k: int, step: int, dt: real):
 
 
 @wp.kernel
-def wall_poses(wa: Walls, ctl: Prescribed, step: int, dt: real):
-    """Displacement, rotation, velocity and angular velocity of every wall at ``step``."""
+def wall_poses(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offset: int, dt: real):
+    """Displacement, rotation, velocity and angular velocity of every wall at step
+    ``clock[0] + offset`` (the step number lives on the device: a captured run of steps
+    reads it there, and no launch argument changes from step to step)."""
     k = wp.tid()
+    step = clock[0] + offset
     d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
     ax = wa.axis[k]
     wa.disp[k] = d
@@ -187,11 +190,13 @@ def wall_poses(wa: Walls, ctl: Prescribed, step: int, dt: real):
 
 
 @wp.kernel
-def wall_drift_flag(wa: Walls, ctl: Prescribed, step: int, dt: real, half_skin: real, flags: wp.array(dtype=wp.int32)):
+def wall_drift_flag(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offset: int, dt: real,
+                    half_skin: real, flags: wp.array(dtype=wp.int32)):
     """Ask for new wall-candidate lists (flags[0] = 1) once a moving wall may have
-    travelled more than half the skin at ``step`` since the lists were built; with the
-    spheres' own half-skin test no contact can be missed."""
+    travelled more than half the skin at step ``clock[0] + offset`` since the lists were
+    built; with the spheres' own half-skin test no contact can be missed."""
     k = wp.tid()
+    step = clock[0] + offset
     if wa.moving[k] != 0:
         d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
         if path - wa.path_ref[k] > half_skin:

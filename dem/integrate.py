@@ -144,3 +144,64 @@ def begin_step(flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.in
         flags[i] = 0
     if i < removed_in.shape[0]:
         removed_out[i] = removed_in[i]
+
+
+# ---------------------------------------------------------------- a run of steps on the device
+# The record of a run of steps (:meth:`dem.solver.Solver.run`), an int32 array the host
+# writes once before the run and reads once after it: the steps go on while RUN is 1 (the
+# condition of the captured loop and of every captured step); CLOCK is the step number of the
+# current state (the wall kernels read it there), TARGET the step at which the run ends; a
+# step that makes a body non-finite, or a neighbour-list rebuild that overflows, stops the
+# run on the device, with the reason in STOP and the body and step in BAD_BODY and BAD_STEP.
+RUN = 0
+CLOCK = 1
+TARGET = 2
+STOP = 3
+BAD_BODY = 4
+BAD_STEP = 5
+REMOVED_ANY = 6  # 1 if a body left its domain during the run
+RUN_SLOTS = 8
+STOP_NONE = 0
+STOP_DONE = 1  # TARGET reached
+STOP_BAD = 2  # a body became non-finite: the step was not taken (its output buffer is void)
+STOP_OVERFLOW = 3  # the neighbour list did not fit: the host grows it and goes on
+_OVERFLOW = wp.constant(1)  # dem.collision.OVERFLOW
+
+
+@wp.kernel
+def stop_on_overflow(run: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32)):
+    """After a neighbour-list rebuild: stop the run if the list did not fit (the step is then
+    taken after the host has grown the list)."""
+    if status[_OVERFLOW] != 0:
+        run[RUN] = 0
+        run[STOP] = STOP_OVERFLOW
+
+
+@wp.kernel
+def set_flag(a: wp.array(dtype=wp.int32), index: int, value: int):
+    a[index] = value
+
+
+@wp.kernel
+def end_step(run: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), need_loads: wp.array(dtype=wp.int32),
+             verlet: int):
+    """Close a step: on a non-finite body, record it (body, step) and stop the run without
+    advancing the clock (the output state is void, the input the last finite one); else
+    advance the clock and stop at the target."""
+    if verlet != 0:
+        need_loads[0] = 0  # the new state's loads are those of its configuration
+    bad = flags[FLAG_BAD_BODY]
+    if bad != NO_BAD_BODY:
+        run[RUN] = 0
+        run[STOP] = STOP_BAD
+        run[BAD_BODY] = bad
+        run[BAD_STEP] = run[CLOCK] + 1
+        flags[FLAG_REBUILD] = 0
+        return
+    if flags[FLAG_REMOVED] != 0:
+        run[REMOVED_ANY] = 1
+    c = run[CLOCK] + 1
+    run[CLOCK] = c
+    if c >= run[TARGET]:
+        run[RUN] = 0
+        run[STOP] = STOP_DONE

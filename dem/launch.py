@@ -10,15 +10,31 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
 - :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
   use a one-pass variant that relies on it (the neighbour list's count-and-fill);
-- launches are recorded once per argument tuple and replayed (see :class:`LaunchCache`).
+- launches are recorded once per argument tuple and replayed (see :class:`LaunchCache`);
+- runs of steps are captured as graphs and replayed, or launched eagerly
+  (:class:`StepPolicy`, and the graph helpers of :class:`LaunchCache`).
 
 Kernels launched over a list of fixed capacity whose length lives on the device (the
 spheres near walls, say) are launched over the capacity and exit early past the device
 count, so that no host value is needed when the list changes: the launch can be captured
-in a CUDA graph. A graph policy (capture k steps, replay) belongs here as well.
+in a graph.
+
+Graphs. Warp captures on the CPU too: ``wp.ScopedCapture(device="cpu")`` records the
+launches, copies, memsets, sorts and scans issued inside it into an operation stream that
+``wp.capture_launch`` replays in C++, without Python (about 0.15 us per operation against
+3 to 15 us for a Python launch); ``wp.capture_if`` and ``wp.capture_while`` record device
+conditions whose bodies are Python callbacks run once at capture time. On CUDA the same
+calls build a CUDA graph with conditional nodes (CUDA 12.4+). A step of the engine is
+written once, as launches and device conditions (:meth:`LaunchCache.cond`); captured, a loop
+of two steps replays any number of steps; eager, the same calls run at once (a condition is
+then read on the host).
 """
 
+import logging
+
 import warp as wp
+
+log = logging.getLogger(__name__)
 
 # Elements per CPU thread. Warp runs a CPU launch's threads one after the other, each first
 # copying the kernel's arguments (some kB for the engine's structs): a few long threads cost
@@ -69,6 +85,8 @@ class LaunchCache:
         self._block = {"block_dim": block_dim} if self.device.is_cuda else {}
         self.serial = serial_threads(self.device)
         self._cmds: dict = {}
+        self.graphs: dict = {}  # the caller's captured graphs, dropped with the recordings
+        self.captures = 0  # graphs captured so far
 
     @staticmethod
     def _signature(inputs, vary) -> tuple:
@@ -78,7 +96,9 @@ class LaunchCache:
     def launch(self, kernel, dim, inputs: list, vary: int | None = None):
         """Launch ``kernel`` over ``dim`` threads (one per element); ``vary`` is the index
         of a scalar argument (a time, say) that changes from call to call: it is left out
-        of the recording's key and set anew at every replay."""
+        of the recording's key and set anew at every replay (not inside a captured graph,
+        which keeps the value it was captured with: the engine keeps such values on the
+        device)."""
         key = (kernel.key, dim, self._signature(inputs, vary))
         hit = self._cmds.get(key)
         if hit is None:
@@ -89,11 +109,76 @@ class LaunchCache:
         hit[0].launch()
 
     def clear(self):
-        """Forget all recordings (call when arrays were replaced, to free the old ones)."""
+        """Forget all recordings and captured graphs (call when arrays were replaced, to free
+        the old ones: a graph holds the arrays it was captured with)."""
         self._cmds.clear()
+        self.graphs.clear()
+
+    # ---------------------------------------------------------------- graphs
+    def cond(self, flag, body, **kwargs):
+        """``body(**kwargs)`` if ``flag[0]`` is nonzero: a device condition when captured, a
+        host read of the flag otherwise."""
+        wp.capture_if(flag, on_true=body, **kwargs)
+
+    def loop(self, flag, body, **kwargs):
+        """``body(**kwargs)`` while ``flag[0]`` is nonzero (the body clears it)."""
+        wp.capture_while(flag, body, **kwargs)
+
+    def capture(self, issue):
+        """The graph of what ``issue()`` launches (nothing runs now)."""
+        with wp.ScopedCapture(device=self.device) as cap:
+            issue()
+        self.captures += 1
+        return cap.graph
+
+    def replay(self, graph):
+        wp.capture_launch(graph)
 
     def chunked(self, kernel, n: int, inputs: list):
         """As :func:`launch_chunked`, through the cache."""
         dim, c = chunked_dim(self.device, n)
         if n > 0:
             self.launch(kernel, dim, inputs + [n, c])
+
+
+def graphs_supported(device) -> bool:
+    """Whether runs of steps can be captured on ``device``: always on the CPU (Warp's APIC
+    recording), on CUDA where the driver has conditional graph nodes (CUDA 12.4+)."""
+    d = wp.get_device(device)
+    return d.is_cpu or wp.is_conditional_graph_supported()
+
+
+class StepPolicy:
+    """How :meth:`dem.simulation.Simulation.advance` issues its steps.
+
+    Captured (the default where :func:`graphs_supported`): a run of steps is one graph
+    launch, a loop of two steps (A -> B -> A, so that the graph replays from the buffer it
+    started in) whose every step is a device condition on the run's flag; the host writes
+    the run's record before the launch and reads it after (one read per launch). Eager:
+    every kernel is launched from Python and the run's flag read after every step. The
+    trajectory is the same (bit for bit on the CPU); a per-step callback forces eager
+    stepping, since it needs the host after every step.
+
+    Parameters
+    ----------
+    device : warp device
+    graph_steps : int, optional
+        None: captured, as many steps per launch as asked for; 0: eager; k > 0: captured, at
+        most k steps per launch.
+    """
+
+    def __init__(self, device, graph_steps: int | None = None):
+        self.device = wp.get_device(device)
+        self.graph_steps = graph_steps
+        self.captured = graph_steps != 0 and graphs_supported(self.device)
+
+    def steps_per_launch(self, remaining: int) -> int:
+        """Steps the next launch takes out of ``remaining``."""
+        if self.captured and self.graph_steps:
+            return min(remaining, self.graph_steps)
+        return remaining
+
+    def fall_back(self, error: Exception):
+        """A capture failed on this device: step eagerly from now on."""
+        log.warning("graph capture failed on %s (%s: %s); stepping eagerly", self.device, type(error).__name__, error)
+        self.captured = False

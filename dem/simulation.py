@@ -79,22 +79,30 @@ class Simulation:
     def advance(self, steps: int, callback=None, on_diverged=None):
         """Advance ``steps`` steps; ``callback(state)`` after each step if given.
 
+        The steps run as captured graphs where the launch policy allows it
+        (:class:`dem.launch.StepPolicy`, ``SolverOptions.graph_steps``), many steps per
+        launch without the host; a ``callback`` needs the host after every step, so it
+        makes the steps eager. The trajectory is the same either way.
+
         A step that makes a body's state non-finite raises
         :class:`~dem.solver.NonFiniteStateError` with the last finite state kept. With
         ``on_diverged(error)`` given, the body's world is frozen instead, the handler is
         told, and the step is taken again for the other worlds (a batch goes on without the
         diverged world); if every world is frozen the remaining steps still count.
         """
-        for _ in range(int(steps)):
-            while True:
-                try:
-                    self.solver.step(self.state, self._spare, self.control)
-                    break
-                except NonFiniteStateError as e:
-                    if on_diverged is None or e.world < 0:
-                        raise
-                    self.freeze([e.world])
-                    on_diverged(e)
-            self.state, self._spare = self._spare, self.state
+        remaining = int(steps)
+        captured = callback is None and self.solver.policy.captured
+        while remaining > 0:
+            res = self.solver.run(self.state, self._spare, self.control, remaining if callback is None else 1,
+                                  captured=captured)
+            self.state, self._spare = res.state, res.spare
+            remaining -= res.done
+            e = res.error
+            if e is not None:
+                if on_diverged is None or e.world < 0:
+                    raise e
+                self.freeze([e.world])
+                on_diverged(e)
+                continue
             if callback is not None:
                 callback(self.state)

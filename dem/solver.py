@@ -4,17 +4,28 @@ One step (symplectic Euler): wall poses at t -> pair contacts -> wall contacts -
 integration into the output state -> neighbour-list validity check. Velocity
 Verlet is available as an option (half kick, drift, contacts at the new
 positions, half kick).
+
+Steps are taken in *runs* (:meth:`Solver.run`): everything that changes from step to step
+lives on the device (the step number, the rebuild flag, whether the loads are fresh, the
+record of a non-finite body), and every decision within a step is a device condition
+(``wp.capture_if``), so that a run of steps is captured once as a graph (two steps, A -> B
+-> A, looped with ``wp.capture_while``) and replayed without the host; the host writes the
+run's record before and reads it after (:mod:`dem.integrate`, ``RUN`` ...). Eager stepping
+issues the same launches one by one. The policy (which of the two, how many steps per
+launch) is :class:`dem.launch.StepPolicy`.
 """
 
 import logging
 from dataclasses import dataclass
 
+import numpy as np
 import warp as wp
 
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
-from .launch import LaunchCache
+from .integrate import BAD_BODY, BAD_STEP, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
+from .launch import LaunchCache, StepPolicy
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
@@ -70,6 +81,13 @@ class SolverOptions:
         CUDA threads per block of the contact and integration kernels (a multiple of 32
         from 32 to 1024; default 256). A tuning knob for the GPU: results do not depend on
         it, and the CPU ignores it.
+    graph_steps : int, optional
+        Launch policy of :meth:`dem.simulation.Simulation.advance` (see
+        :class:`dem.launch.StepPolicy`): None (default) runs the steps as captured graphs
+        (two steps A -> B -> A replayed in a loop on the device, on the CPU and on CUDA
+        12.4+), as many steps per graph launch as the call asks for; a positive number caps
+        the steps per launch; 0 steps eagerly (one launch per kernel, the step's flags read
+        back every step). The trajectory is the same, bit for bit on the CPU.
     """
 
     dt: float | None = None
@@ -85,6 +103,7 @@ class SolverOptions:
     cell_size: float | None = None
     pair_capacity: int | None = None
     block_dim: int = 256
+    graph_steps: int | None = None
 
     def __post_init__(self):
         if self.dt is not None:
@@ -101,6 +120,21 @@ class SolverOptions:
             check_positive("pair_capacity", self.pair_capacity)
         if not isinstance(self.block_dim, int) or self.block_dim % 32 or not 32 <= self.block_dim <= 1024:
             raise ValueError(f"block_dim = {self.block_dim!r} is not allowed; use a multiple of 32 from 32 to 1024")
+        if self.graph_steps is not None and (isinstance(self.graph_steps, bool) or not isinstance(self.graph_steps, int)
+                                             or self.graph_steps < 0):
+            raise ValueError(f"graph_steps = {self.graph_steps!r} is not allowed; use None (default), 0 (eager) "
+                             "or a positive number of steps per graph launch")
+
+
+class RunResult:
+    """What :meth:`Solver.run` did: ``state`` is the current state (the last finite one after
+    a non-finite step), ``spare`` the other buffer, ``done`` the steps taken, ``error`` the
+    :class:`NonFiniteStateError` that stopped the run (None if it ran to the end)."""
+
+    __slots__ = ("state", "spare", "done", "error")
+
+    def __init__(self, state, spare, done, error):
+        self.state, self.spare, self.done, self.error = state, spare, done, error
 
 
 class Solver:
@@ -123,6 +157,7 @@ class Solver:
             self.dt = opt.dt
         skin = opt.skin if opt.skin is not None else 0.4 * (model.min_radius or 1.0)
         self._cache = LaunchCache(model.device, block_dim=opt.block_dim)
+        self.policy = StepPolicy(model.device, opt.graph_steps)
         self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache)
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
@@ -143,30 +178,67 @@ class Solver:
         self._near_pos = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.near = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.near_count = wp.zeros(1, dtype=wp.int32, device=dev)
-        self._flags = wp.zeros(4, dtype=wp.int32, device=dev)
-        self._rebuild = True
-        self._forces_valid = False
+        # per-step flags (FLAG_REBUILD is also the condition of the next step's rebuild), whether
+        # the loads of the current state must be computed (velocity Verlet), the run's record
+        self._flags = wp.array([1, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
+        self._need_loads = wp.ones(1, dtype=wp.int32, device=dev)
+        self._run = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device=dev)
+        self._run_host = np.zeros(integrate.RUN_SLOTS, dtype=np.int32)
+        self._clock = self._run[CLOCK:CLOCK + 1]  # the step number, as the wall kernels read it (one view)
+
+    # ---------------------------------------------------------------- host views of device flags
+    def _set(self, arr, index: int, value: int):
+        wp.launch(integrate.set_flag, 1, inputs=[arr, index, value], device=self.model.device)
+
+    @property
+    def _rebuild(self) -> bool:
+        """Whether the next step rebuilds the lists (a read of the device flag)."""
+        return bool(self._flags.numpy()[integrate.FLAG_REBUILD])
+
+    @_rebuild.setter
+    def _rebuild(self, value: bool):
+        self._set(self._flags, integrate.FLAG_REBUILD, 1 if value else 0)
+
+    @property
+    def _forces_valid(self) -> bool:
+        """Whether the loads of the current state are those of its configuration (velocity
+        Verlet reuses them; a read of the device flag)."""
+        return not bool(self._need_loads.numpy()[0])
+
+    @_forces_valid.setter
+    def _forces_valid(self, value: bool):
+        self._set(self._need_loads, 0, 0 if value else 1)
 
     # ---------------------------------------------------------------- stages
     def update_walls(self, control, step: int):
-        """Wall poses at ``step`` (motions timed by ``control``, a :class:`dem.control.Control`)."""
+        """Wall poses at ``step`` (motions timed by ``control``, a :class:`dem.control.Control`),
+        now (the steps themselves read the step number on the device)."""
         m = self.model
         if m.n_walls and m.has_moving_walls:
-            self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, control.arrays, int(step), self.dt], vary=2)
+            wp.launch(contacts.wall_poses, m.n_walls, inputs=[m.walls, control.arrays,
+                                                              wp.array([int(step)], dtype=wp.int32, device=m.device),
+                                                              0, self.dt], device=m.device)
+
+    def _update_walls(self, control, offset: int = 0):
+        """Wall poses at the device's step number plus ``offset``."""
+        m = self.model
+        if m.n_walls and m.has_moving_walls:
+            self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, control.arrays, self._clock,
+                                                               int(offset), self.dt])
 
     def rebuild_lists(self, state, spare, control, check: bool = True):
         """Rebuild the neighbour list and the list of spheres near walls from ``state``
         (``spare`` is the other buffer, whose wall-contact counts are cleared too).
 
         Nothing is allocated and nothing read back unless the neighbour list overflows: with
-        ``check`` (eager stepping) the overflow flag is read and handled here; without (a
-        captured graph), the caller reads ``self.pairs.status`` and calls
-        ``self.pairs.recover(state)`` (see :class:`dem.collision.PairList`)."""
+        ``check`` the overflow flag is read and handled here; without (a run of steps), the
+        run stops on the device and the host calls ``self.pairs.recover(state)`` after it
+        (see :class:`dem.collision.PairList`)."""
         m = self.model
         self.pairs.rebuild(state, check=check)
         spare.ensure_pair_capacity(self.pairs.capacity)
         if m.n_walls and m.n_spheres:
-            self.update_walls(control, state.step)
+            self._update_walls(control, 0)
             if m.has_moving_walls:
                 wp.copy(m.walls.path_ref, m.walls.path)
             L = self._cache
@@ -205,60 +277,170 @@ class Solver:
                             self.dt, self.contact_options, loads_state.loads, self.near, self.near_count,
                             self.wall_cand, self.wall_ncand, control.arrays])
 
-    def step(self, state_in, state_out, control):
-        """Advance ``state_in`` by ``self.dt`` into ``state_out`` under ``control`` (a
-        :class:`dem.control.Control`: wall motion starts, frozen worlds)."""
+    # ---------------------------------------------------------------- one step, as device work
+    def _step(self, state_in, state_out, control):
+        """Issue one step ``state_in`` -> ``state_out`` if the run goes on (a device condition):
+        the same launches whether they are captured into a graph or run at once."""
+        self._cache.cond(self._run, self._step_body, state_in=state_in, state_out=state_out, control=control)
+
+    def _step_body(self, state_in, state_out, control):
+        L = self._cache
+        L.cond(self._flags, self._rebuild_body, state_in=state_in, state_out=state_out, control=control)
+        L.launch(integrate.stop_on_overflow, 1, [self._run, self.pairs.status])
+        L.cond(self._run, self._advance_body, state_in=state_in, state_out=state_out, control=control)
+
+    def _rebuild_body(self, state_in, state_out, control):
+        self.rebuild_lists(state_in, state_out, control, check=False)
+        self._cache.launch(integrate.set_flag, 1, [self._need_loads, 0, 1])
+
+    def _initial_loads(self, state_in, state_out, control):
+        # loads of the initial configuration; the history written here is discarded
+        self._update_walls(control, 0)
+        self.compute_loads(state_in, state_in, state_out, state_in, control)
+
+    def _advance_body(self, state_in, state_out, control):
         m = self.model
         dt = self.dt
+        L = self._cache
         frozen = control.arrays.world_frozen
-        if self._rebuild or not self.pairs.valid:
-            self._cache.clear()
-            self.rebuild_lists(state_in, state_out, control)
-            self._rebuild = False
-            self._forces_valid = False
-        self._cache.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
-                           [self._flags, state_in.removed, state_out.removed])
+        L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
+                 [self._flags, state_in.removed, state_out.removed])
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen]
-        if self.options.integrator == "euler":
-            self.update_walls(control, state_in.step)
+        verlet = self.options.integrator == "verlet"
+        if not verlet:
+            self._update_walls(control, 0)
             self.compute_loads(state_in, state_in, state_out, state_in, control)
-            self._cache.chunked(integrate.advance_bodies, m.n_bodies,
-                                [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt,
-                                 state_out.kin] + integ)
+            L.chunked(integrate.advance_bodies, m.n_bodies,
+                      [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt, state_out.kin] + integ)
         else:
-            if not self._forces_valid:
-                # loads of the initial configuration; the history written here is discarded
-                self.update_walls(control, state_in.step)
-                self.compute_loads(state_in, state_in, state_out, state_in, control)
-            self._cache.chunked(integrate.advance_bodies, m.n_bodies,
-                           [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
-                            state_out.kin] + integ)
-            self.update_walls(control, state_in.step + 1)
+            L.cond(self._need_loads, self._initial_loads, state_in=state_in, state_out=state_out, control=control)
+            L.chunked(integrate.advance_bodies, m.n_bodies,
+                      [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
+                       state_out.kin] + integ)
+            self._update_walls(control, 1)
             self.compute_loads(state_out, state_in, state_out, state_out, control)
-            self._cache.chunked(integrate.verlet_kick, m.n_bodies,
-                                [m.bodies, state_out.loads, self.gravity, dt, state_out.kin, frozen])
-            self._forces_valid = True
-        self.pairs.needs_rebuild(state_out, self._flags, self._cache)
+            L.chunked(integrate.verlet_kick, m.n_bodies, [m.bodies, state_out.loads, self.gravity, dt, state_out.kin,
+                                                          frozen])
+        self.pairs.needs_rebuild(state_out, self._flags, L)
         if m.n_walls and m.has_moving_walls:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
-            self._cache.launch(contacts.wall_drift_flag, m.n_walls,
-                               [m.walls, control.arrays, state_in.step + 2, dt, 0.5 * self.pairs.skin, self._flags],
-                               vary=2)
-        state_out.time = state_in.time + dt
-        state_out.step = state_in.step + 1
-        flags = self._flags.numpy()
-        if flags[integrate.FLAG_BAD_BODY] != integrate.NO_BAD_BODY:
-            b = int(flags[integrate.FLAG_BAD_BODY])
-            world = int(m.host["body_world"][b])
-            raise NonFiniteStateError(
-                f"non-finite position or velocity at step {state_out.step} (t = {state_out.time:.6g} s): "
-                f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping input?)",
-                world, b, state_out.step,
-            )
-        if flags[integrate.FLAG_REMOVED]:
-            log.debug("step %d: bodies left the domain; removed so far per world: %s", state_out.step,
-                     state_out.removed.numpy().tolist())
-        self._rebuild = bool(flags[integrate.FLAG_REBUILD])
+            L.launch(contacts.wall_drift_flag, m.n_walls,
+                     [m.walls, control.arrays, self._clock, 2, dt, 0.5 * self.pairs.skin, self._flags])
+        L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, 1 if verlet else 0])
+
+    def _two_steps(self, a, b, control):
+        self._step(a, b, control)
+        self._step(b, a, control)
+
+    # ---------------------------------------------------------------- runs of steps
+    def _fingerprint(self, a, b, control) -> tuple:
+        """The arrays a captured graph holds that the host may replace (a list's growth, a
+        restored snapshot, State.copy_from): a graph whose fingerprint changed is captured again."""
+        p = self.pairs
+        return (p.capacity, p.nbr.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
+                b.pair_xi.ptr, b.pair_mr.ptr, id(control.arrays))
+
+    def _graph(self, a, b, control):
+        """The captured loop of steps from ``a`` (two steps a -> b -> a per iteration)."""
+        key = (id(a), id(b))
+        fp = self._fingerprint(a, b, control)
+        hit = self._cache.graphs.get(key)
+        if hit is not None and hit[0] == fp:
+            return hit[1]
+        if hit is not None:  # arrays were replaced: drop every recording that holds them
+            self._cache.clear()
+        graph = self._cache.capture(lambda: self._cache.loop(self._run, self._two_steps, a=a, b=b, control=control))
+        self._cache.graphs[key] = (fp, graph)
+        return graph
+
+    def _read_run(self) -> np.ndarray:
+        return self._run.numpy()
+
+    def run(self, state, spare, control, steps: int, captured: bool | None = None) -> RunResult:
+        """Advance ``state`` (double-buffered with ``spare``) by up to ``steps`` steps under
+        ``control``, in launches of the policy's size: a captured graph replayed (``captured``,
+        the policy's default) or eager launches. The host writes the run's record and reads
+        it once per launch; a neighbour-list overflow is handled in between (the list grows,
+        the graph is captured again, the run goes on: the same trajectory). Stops early at a
+        step that makes a body non-finite: the result's ``error`` says which, with the last
+        finite state as ``state``."""
+        steps = int(steps)
+        done = 0
+        if captured is None:
+            captured = self.policy.captured
+        while done < steps:
+            k = self.policy.steps_per_launch(steps - done)
+            if not self.pairs.valid:  # a first build (or one after the list was resized): one eager step
+                self._rebuild = True
+                k = 1
+            for st in (state, spare):  # no array may be replaced inside a launch
+                st.ensure_pair_capacity(self.pairs.capacity, keep=True)
+            graph = captured and self.pairs.valid and self.policy.captured
+            if graph:
+                try:
+                    g = self._graph(state, spare, control)
+                except Exception as e:  # a device that cannot capture this: eager from now on
+                    self._cache.clear()
+                    self.policy.fall_back(e)
+                    graph = False
+            r = self._run_host
+            r[:] = 0
+            r[RUN], r[CLOCK], r[TARGET], r[BAD_BODY] = 1, state.step, state.step + k, integrate.NO_BAD_BODY
+            self._run.assign(r)
+            if graph:
+                self._cache.replay(g)
+            else:
+                self._eager(state, spare, control, k)
+            r = self._read_run()
+            n = int(r[CLOCK]) - state.step
+            if n:  # the host's clock: the time summed step by step, as an eager loop would
+                t, dt, s0 = state.time, self.dt, state.step
+                for _ in range(n - 1):
+                    t += dt
+                if n % 2:
+                    state, spare = spare, state
+                spare.time, spare.step = t, s0 + n - 1
+                state.time, state.step = t + dt, s0 + n
+            done += n
+            if r[REMOVED_ANY]:
+                log.debug("step %d: bodies left the domain; removed so far per world: %s", state.step,
+                          state.removed.numpy().tolist())
+            stop = int(r[STOP])
+            if stop == STOP_BAD:
+                b, step = int(r[BAD_BODY]), int(r[BAD_STEP])
+                world = int(self.model.host["body_world"][b])
+                err = NonFiniteStateError(
+                    f"non-finite position or velocity at step {step} (t = {state.time + self.dt:.6g} s): "
+                    f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping "
+                    "input?)", world, b, step)
+                return RunResult(state, spare, done, err)
+            if stop == STOP_OVERFLOW:
+                self._recover(state, spare)
+        return RunResult(state, spare, done, None)
+
+    def _eager(self, a, b, control, k: int):
+        """``k`` steps from ``a``, launched one by one (the run's record read after each)."""
+        for _ in range(k):
+            self._step(a, b, control)
+            if not self._read_run()[RUN]:
+                return
+            a, b = b, a
+
+    def _recover(self, state, spare):
+        """After a run stopped on a neighbour-list overflow (at the rebuild from ``state``):
+        grow the list and both states' history, list again, and go on with the step."""
+        self.pairs.recover(state)
+        spare.ensure_pair_capacity(self.pairs.capacity)
+        self._rebuild = False  # the rebuild is done; the step goes on from there
+
+    def step(self, state_in, state_out, control):
+        """Advance ``state_in`` by ``self.dt`` into ``state_out`` under ``control`` (a
+        :class:`dem.control.Control`: wall motion starts, frozen worlds), eagerly. Raises
+        :class:`NonFiniteStateError` if a body's state became non-finite (``state_in`` is then
+        the last finite state)."""
+        res = self.run(state_in, state_out, control, 1, captured=False)
+        if res.error is not None:
+            raise res.error
 
     def refresh_loads(self):
         """Recompute the loads at the next step without rebuilding any list (after bodies
