@@ -87,6 +87,7 @@ class LaunchCache:
         self._cmds: dict = {}
         self.graphs: dict = {}  # the caller's captured graphs, dropped with the recordings
         self.captures = 0  # graphs captured so far
+        self.replays = 0  # graph launches so far
 
     @staticmethod
     def _signature(inputs, vary) -> tuple:
@@ -133,6 +134,7 @@ class LaunchCache:
 
     def replay(self, graph):
         wp.capture_launch(graph)
+        self.replays += 1
 
     def chunked(self, kernel, n: int, inputs: list):
         """As :func:`launch_chunked`, through the cache."""

@@ -1,0 +1,243 @@
+"""Runs of steps captured as graphs (dem.launch.StepPolicy, dem.solver.Solver.run): the
+captured run gives the trajectory of eager stepping (bit for bit on the CPU; a GPU is
+compared with the CPU within round-off), stops at the exact step of a non-finite body,
+grows an overflowing neighbour list and captures again, replays its graphs without
+capturing them anew or replacing any array, and caps its launches at ``graph_steps``."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+from dem.builder import ModelBuilder
+from dem.clump import sinter_template
+from dem.diagnostics import contact_counts
+from dem.launch import StepPolicy
+from dem.materials import Interaction, Material
+from dem.motion import Motion
+from dem.placement import random_in_box
+from dem.simulation import Simulation
+from dem.solver import NonFiniteStateError, SolverOptions
+from test_list_capacity import _all_pointers
+from test_list_capacity import _pile as pile
+
+GRAIN = Material("grain", 2500.0, 1e7, 0.25)
+STEEL = Material("steel", 7800.0, 1e7, 0.25)
+SOFT = Material("soft", 2500.0, 2e5, 0.25)
+H = 0.016  # box half width, m
+
+
+def _scene(device, options, n=80, seed=4):
+    """Two worlds: spheres (world 0) and sinter clumps (world 1) thrown into open boxes
+    whose -x face is a held door (a rect that slides up once started); world 0's floor is a
+    plane rising slowly from t = 0. Friction, rolling friction, pair and wall history."""
+    rng = np.random.default_rng(seed)
+    b = ModelBuilder()
+    g = b.add_material(SOFT)  # soft: a time step long enough to settle in a few hundred steps
+    s = b.add_material(STEEL)
+    b.set_interaction(g, g, Interaction(0.5, 0.2, 0.5))
+    b.set_interaction(g, s, Interaction(0.4, 0.1, 0.5))
+    t = b.add_template("sinter", *sinter_template())
+    doors = []
+    for k in range(2):
+        w = b.add_world(domain_lo=(-0.1, -0.1, -0.05), domain_hi=(0.1, 0.1, 0.2))
+        b.add_box(w, (0.0, 0.0, H), (H, H, H), s, open_faces=("+z", "-x", "-z"))
+        door = Motion(translation=[(0.0, (0.0, 0.0, 0.5))], held=True)
+        doors.append(b.add_rect(w, (-H, 0.0, H), (0, 1, 0), (0, 0, 1), H, H, s, motion=door))
+        floor = Motion(translation=[(0.0, (0.0, 0.0, 0.01))]) if k == 0 else None
+        b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), s, motion=floor)
+        r = rng.uniform(1.5e-3, 3e-3, n)
+        pos = random_in_box(r, (-H, -H, 0.0), (H, H, 0.05), rng=rng)
+        vel = rng.normal(0.0, 0.1, (n, 3)) + (0.0, 0.0, -0.5)
+        if k == 0:
+            b.add_spheres(w, pos, r, g, velocities=vel)
+        else:
+            b.add_clumps(w, t, pos, r / 1.6, g, orientations=rng.normal(size=(n, 4)), velocities=vel)
+    sim = Simulation(*b.finalize(device), options)
+    return sim, doors
+
+
+def _snapshot(sim):
+    st = sim.state
+    n = sim.solver.pairs.total
+    return dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
+                xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
+                wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
+                active=st.active(), removed=st.removed_counts())
+
+
+def _assert_same(got, ref, exact):
+    for key in ref:
+        if exact or ref[key].dtype.kind in "ib":
+            assert np.array_equal(got[key], ref[key]), key
+        else:
+            scale = max(1.0, float(np.max(np.abs(ref[key]), initial=0.0)))
+            np.testing.assert_allclose(got[key], ref[key], rtol=0, atol=1e-8 * scale, err_msg=key)
+
+
+def _script(sim, doors):
+    """Advance in odd and even chunks, starting a door mid-run and freezing world 1 later."""
+    sim.advance(151)
+    sim.start_motion(doors[0])
+    sim.advance(120)
+    sim.start_motion(doors[1])
+    sim.advance(77)
+    sim.freeze([1])
+    sim.advance(52)
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_captured_run_equals_eager_stepping(device, integrator):
+    """The two-world scene over 400 steps in four advances (doors started, a world frozen
+    between them): captured graphs (the default) and eager stepping (graph_steps=0) give the
+    same positions, orientations, velocities, loads, pair and wall history, list builds,
+    step and time, bit for bit on the CPU; on a GPU the captured run matches the CPU's
+    eager run to round-off."""
+    eager, d0 = _scene("cpu", SolverOptions(integrator=integrator, graph_steps=0))
+    graph, d1 = _scene(device, SolverOptions(integrator=integrator))
+    assert not eager.solver.policy.captured and graph.solver.policy.captured
+    _script(eager, d0)
+    _script(graph, d1)
+    ref = _snapshot(eager)
+    assert eager.solver._cache.captures == 0 and graph.solver._cache.captures >= 2  # both buffer parities
+    assert contact_counts(eager)[0] > 15 and contact_counts(eager)[1] > 8
+    assert np.count_nonzero(np.linalg.norm(ref["xi"], axis=1)) > 15
+    assert graph.state.step == eager.state.step == 400 and graph.state.time == eager.state.time
+    assert graph.solver.pairs.builds == eager.solver.pairs.builds > 5
+    z_door = graph.model.walls.disp.numpy()[:, 2]
+    assert np.count_nonzero(z_door > 0.004) >= 2  # the doors (and the floor) moved
+    _assert_same(_snapshot(graph), ref, exact=device == "cpu")
+
+
+def test_callback_steps_eagerly_with_the_same_trajectory(device):
+    """advance(n, callback) calls back after every step (steps 1..n, in order) and ends
+    where the captured advance(n) ends."""
+    a, _ = _scene(device, SolverOptions())
+    b, _ = _scene(device, SolverOptions())
+    seen = []
+    a.advance(90, lambda st: seen.append((st.step, float(st.positions()[3, 2]))))
+    b.advance(90)
+    assert [s for s, _ in seen] == list(range(1, 91))
+    assert len({z for _, z in seen}) > 80  # the body moved between the calls
+    assert a.solver._cache.captures == 0
+    _assert_same(_snapshot(a), _snapshot(b), exact=device == "cpu")
+
+
+def _runaway(device, integrator="euler"):
+    """Three worlds without gravity, dt = 1e200 s (force_dt) and speeds of 1e-203 m/s, so
+    that a body moves 1 mm per step: world 1 holds two spheres 11 mm apart closing in, whose
+    first contact sends them to infinity in one step (after a dozen finite steps); the lone
+    spheres of worlds 0 and 2 drift on."""
+    b = ModelBuilder(gravity=(0.0, 0.0, 0.0))
+    g = b.add_material(GRAIN)
+    b.set_interaction(g, g, Interaction(0.5, 0.0, 0.5))
+    v = 1e-203
+    b.add_sphere(b.add_world(), (0.0, 0.0, 0.0), 0.005, g, velocity=(0.0, v, 0.0))
+    b.add_spheres(b.add_world(), [[-0.0105, 0.0, 0.0], [0.0105, 0.0, 0.0]], 0.005, g,
+                  velocities=[[v, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    b.add_sphere(b.add_world(), (0.0, 0.0, 0.0), 0.005, g, velocity=(0.0, 0.0, v))
+    return Simulation(*b.finalize(device), SolverOptions(dt=1e200, force_dt=True, integrator=integrator))
+
+
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_non_finite_body_stops_the_graph_at_its_step(device, integrator):
+    """The runaway sphere inside a captured advance(40): the error names step n, world 1,
+    body 1; the state kept is that of step n - 1 (finite), equal to an eager run's."""
+    sim = _runaway(device, integrator)
+    ref = _runaway("cpu", integrator)
+    ref.solver.policy.captured = False
+    with pytest.raises(NonFiniteStateError) as exc_ref:
+        ref.advance(40)
+    n = exc_ref.value.step
+    assert 10 <= n <= 14 and ref.state.step == n - 1  # the eager run's step: contact after 11 mm of travel
+    with pytest.raises(NonFiniteStateError) as exc:
+        sim.advance(40)  # one graph launch (after the first, eager, step)
+    e = exc.value
+    assert (e.step, e.world, e.body) == (n, 1, 1) and f"step {n} " in str(e) and "world 1, body 1" in str(e)
+    assert str(e) == str(exc_ref.value)
+    assert sim.state.step == n - 1 and sim.state.time == ref.state.time == pytest.approx((n - 1) * 1e200)
+    x = sim.state.positions()
+    assert np.all(np.isfinite(x)) and x[0, 1] == pytest.approx((n - 1) * 1e-3)
+    _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
+
+
+def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device):
+    """With on_diverged, the captured advance(40) freezes world 1 at step n, retakes the
+    step for the others and reaches step 40: the handler saw the error once; the frozen
+    sphere kept its last finite position; the others fell as in an eager run."""
+    sim = _runaway(device)
+    ref = _runaway("cpu")
+    ref.solver.policy.captured = False
+    got, want = [], []
+    sim.advance(40, on_diverged=got.append)
+    ref.advance(40, on_diverged=want.append)
+    assert [(e.step, e.world, e.body) for e in got] == [(e.step, e.world, e.body) for e in want]
+    assert len(got) == 1 and got[0].world == 1 and 10 <= got[0].step <= 14
+    assert sim.state.step == 40 and sim.control.frozen().tolist() == [False, True, False]
+    x = sim.state.positions()
+    assert np.all(np.isfinite(x)) and x[0, 1] == pytest.approx(40e-3) and x[3, 2] == pytest.approx(40e-3)
+    assert x[2, 0] - x[1, 0] < 0.01  # world 1 frozen in contact, at its last finite state
+    _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
+
+
+def _pile(device, capacity, graph_steps=None):
+    """The settling pile of test_list_capacity (400 spheres in an open box), under the
+    launch policy of ``graph_steps``."""
+    sim = pile(device, capacity=capacity)
+    sim.solver.policy = StepPolicy(sim.model.device, graph_steps)
+    return sim
+
+
+def test_overflow_in_a_graph_grows_the_list_and_captures_again(device):
+    """A list of 16 slots overflows as the pile forms, inside captured runs of 500 steps:
+    each overflow stops the graph at the rebuild, the list grows on the host, the graph is
+    captured again and the run goes on; the trajectory is the eager run's (bitwise on the
+    CPU) and the builds are the same."""
+    graph = _pile(device, 16)
+    eager = _pile("cpu", 16, graph_steps=0)
+    for _ in range(3):
+        graph.advance(500)
+        eager.advance(500)
+    pg, pe = graph.solver.pairs, eager.solver.pairs
+    assert pg.overflows == pe.overflows >= 2 and pg.builds == pe.builds
+    assert graph.solver._cache.captures >= 1 + pg.overflows - 1  # captured again after each regrowth in a graph
+    assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else pg.total > 800
+    _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
+
+
+def test_graph_replays_without_capturing_again_or_reallocating(device):
+    """After warming up, ten captured advance(100) calls replay the graphs captured first:
+    no new capture, no array of the lists or states replaced, the lists rebuilt on the
+    device many times."""
+    sim = _pile(device, 4000)
+    sim.advance(20)
+    sim.advance(100)
+    captures = sim.solver._cache.captures
+    replays = sim.solver._cache.replays
+    before, states_before = _all_pointers(sim)
+    builds = sim.solver.pairs.builds
+    for _ in range(10):
+        sim.advance(100)
+    after, states_after = _all_pointers(sim)
+    assert sim.solver._cache.captures == captures and sim.solver._cache.replays == replays + 10
+    assert sim.solver.pairs.builds - builds >= 10 and sim.solver.pairs.overflows == 0
+    assert {k for k in before if before[k] != after.get(k)} == set() and states_after == states_before
+
+
+def test_graph_steps_caps_the_steps_per_launch(device):
+    """graph_steps = 7: advance(30) is five graph launches (7 + 7 + 7 + 7 + 2), with the
+    trajectory of one uncapped launch."""
+    capped = _pile(device, 4000, graph_steps=7)
+    free = _pile(device, 4000)
+    for sim in (capped, free):
+        sim.advance(2)  # the first build (eager), then graphs
+    r0 = capped.solver._cache.replays
+    capped.advance(30)
+    free.advance(30)
+    assert capped.solver._cache.replays - r0 == 5
+    _assert_same(_snapshot(capped), _snapshot(free), exact=device == "cpu")
+
+
+@pytest.mark.parametrize("bad", [-1, 2.5, True, "8"])
+def test_graph_steps_outside_the_allowed_set_is_refused(bad):
+    with pytest.raises(ValueError, match=r"graph_steps = .* is not allowed"):
+        SolverOptions(graph_steps=bad)
