@@ -1,9 +1,12 @@
 """settle-box benchmark of design/benchmarks.md: N = n^3 spheres settling in a closed box.
 
-    python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W] [--profile]
+    python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W] [--eager | --graph-steps K] [--profile]
 
 Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
-(float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the line says which.)
+launch=graph|eager us_per_step=... (float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the
+line says which). ``us_per_step`` is the wall time of a step averaged over the measured steps
+(host and device together; on the CPU they are the same thread). N need not be a cube: the
+first N sites of the smallest cubic lattice that holds them (a 70-body world, say).
 """
 
 import argparse
@@ -30,15 +33,15 @@ log = logging.getLogger("settle_box")
 
 def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None):
     n = round(n_total ** (1.0 / 3.0))
-    if n**3 != n_total:
-        raise SystemExit(f"--n {n_total} is not a cube; use n^3 (1000, 8000, 27000, 64000, 1000000, 8000000)")
+    while n**3 < n_total:
+        n += 1
     L = n * SPACING
     b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
     mat = b.add_material(Material("sphere", 3985.0, 1e8, 0.25))
     wall = b.add_material(Material("wall", 3985.0, 1e8, 0.25))
     idx = np.arange(n)
     g = np.stack(np.meshgrid(idx, idx, idx, indexing="ij"), -1).reshape(-1, 3)[:, ::-1]  # x fastest
-    pos = (g + 0.5) * SPACING
+    pos = ((g + 0.5) * SPACING)[:n_total]
     rng = np.random.default_rng(seed)
     for w in range(worlds):
         world = b.add_world(domain_lo=(-L, -L, -L), domain_hi=(2 * L, 2 * L, 2 * L))
@@ -68,6 +71,8 @@ def main():
     ap.add_argument("--profile", action="store_true",
                     help="time every kernel and stage of the measured steps (bench/stage_timer.py) and log a table")
     ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
+    ap.add_argument("--eager", action="store_true", help="eager stepping (SolverOptions.graph_steps=0)")
+    ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph launch (default: all)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     wp.config.quiet = True
@@ -77,7 +82,9 @@ def main():
         rng = np.random.default_rng(7)
         frictions = list(zip(rng.uniform(0.2, 0.9, args.worlds), rng.uniform(0.0, 0.5, args.worlds)))
     model, state = build(args.n, args.worlds, args.device, frictions=frictions)
-    sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim))
+    graph_steps = 0 if args.eager or args.profile else args.graph_steps  # the timer wraps Python launches
+    sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim, graph_steps=graph_steps))
+    launch = "graph" if sim.solver.policy.captured else "eager"
     sim.advance(args.warmup)
     wp.synchronize_device(model.device)
     timer = StageTimer(model.device) if args.profile else contextlib.nullcontext()
@@ -95,7 +102,9 @@ def main():
     print(
         f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'} device={args.device} N={args.n} "
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
-        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim}"
+        f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim} "
+        f"launch={launch}{'' if graph_steps is None else f' graph_steps={graph_steps}'} "
+        f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f}"
     )
 
 

@@ -258,15 +258,16 @@ class PairList:
     again. The result is the list that a large enough capacity would have given, slot for
     slot.
 
-    In a captured CUDA graph (k steps per launch), the rebuild is captured with
-    ``check=False``; the kernels of the steps after it read ``status[OVERFLOW]`` (like the
-    health flags) and do nothing once it is set, so the graph's remaining steps are void.
-    The host reads the status once per graph launch; on an overflow it calls
-    :meth:`recover` on the state of the step that overflowed (the graph should record that
-    step next to the flag, since the two states alternate), clears the launch recordings,
-    re-captures the graph (the arrays were replaced, so their pointers changed), and runs the
-    remaining steps. Without an overflow no array is ever replaced. (On CUDA the sort and
-    the scan inside the rebuild take temporary storage: capture needs Warp's mempool.)
+    In a captured run of steps (:meth:`dem.solver.Solver.run`, a graph on the CPU or on
+    CUDA), the rebuild is captured with ``check=False`` inside a device condition (the
+    rebuild flag); the kernel after it stops the run when ``status[OVERFLOW]`` is set, so the
+    graph's remaining steps are void. The host reads the run's record once per graph launch;
+    on an overflow it calls :meth:`recover` on the state the run stopped at (the input of the
+    step that overflowed), the graph is captured again (the arrays were replaced, so their
+    pointers changed), and the run goes on with the rest of that step. Without an overflow no
+    array is ever replaced. The number of builds is counted on the device (:attr:`builds`).
+    (On CUDA the sort and the scan inside the rebuild take temporary storage: capture needs
+    Warp's mempool.)
 
     Parameters
     ----------

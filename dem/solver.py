@@ -350,7 +350,7 @@ class Solver:
         if hit is not None:  # arrays were replaced: drop every recording that holds them
             self._cache.clear()
         graph = self._cache.capture(lambda: self._cache.loop(self._run, self._two_steps, a=a, b=b, control=control))
-        self._cache.graphs[key] = (fp, graph)
+        self._cache.graphs[key] = (fp, graph, a, b)  # the states stay referenced: their ids stay unique
         return graph
 
     def _read_run(self) -> np.ndarray:

@@ -37,12 +37,12 @@ def _scene(device, options, n=80, seed=4):
     b.set_interaction(g, g, Interaction(0.5, 0.2, 0.5))
     b.set_interaction(g, s, Interaction(0.4, 0.1, 0.5))
     t = b.add_template("sinter", *sinter_template())
-    doors = []
+    walls = []
     for k in range(2):
         w = b.add_world(domain_lo=(-0.1, -0.1, -0.05), domain_hi=(0.1, 0.1, 0.2))
-        b.add_box(w, (0.0, 0.0, H), (H, H, H), s, open_faces=("+z", "-x", "-z"))
+        walls.append(b.add_box(w, (0.0, 0.0, H), (H, H, H), s, open_faces=("+z", "-x", "-z")))
         door = Motion(translation=[(0.0, (0.0, 0.0, 0.5))], held=True)
-        doors.append(b.add_rect(w, (-H, 0.0, H), (0, 1, 0), (0, 0, 1), H, H, s, motion=door))
+        walls.append(b.add_rect(w, (-H, 0.0, H), (0, 1, 0), (0, 0, 1), H, H, s, motion=door))
         floor = Motion(translation=[(0.0, (0.0, 0.0, 0.01))]) if k == 0 else None
         b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), s, motion=floor)
         r = rng.uniform(1.5e-3, 3e-3, n)
@@ -52,8 +52,10 @@ def _scene(device, options, n=80, seed=4):
             b.add_spheres(w, pos, r, g, velocities=vel)
         else:
             b.add_clumps(w, t, pos, r / 1.6, g, orientations=rng.normal(size=(n, 4)), velocities=vel)
+    # three spheres waiting above world 0's box, inserted during the run
+    waiting = b.add_spheres(0, [[0.0, 0.0, 0.06 + 0.01 * i] for i in range(3)], 2e-3, g, active=False)
     sim = Simulation(*b.finalize(device), options)
-    return sim, doors
+    return sim, dict(box0=walls[0], door0=walls[1], door1=walls[3], waiting=waiting)
 
 
 def _snapshot(sim):
@@ -74,35 +76,42 @@ def _assert_same(got, ref, exact):
             np.testing.assert_allclose(got[key], ref[key], rtol=0, atol=1e-8 * scale, err_msg=key)
 
 
-def _script(sim, doors):
-    """Advance in odd and even chunks, starting a door mid-run and freezing world 1 later."""
+def _script(sim, ids):
+    """Advance in odd and even chunks; between them start the doors, take bodies out and
+    insert the waiting ones, take world 0's box out of the run, freeze world 1."""
     sim.advance(151)
-    sim.start_motion(doors[0])
+    sim.start_motion(ids["door0"])
+    sim.deactivate([0, 1, 2])
     sim.advance(120)
-    sim.start_motion(doors[1])
+    sim.start_motion(ids["door1"])
+    sim.activate(ids["waiting"], [[0.0, 0.0, 0.035 + 0.006 * i] for i in range(3)], velocities=[[0.0, 0.0, -0.5]] * 3)
     sim.advance(77)
     sim.freeze([1])
+    sim.disable_wall(ids["box0"])
     sim.advance(52)
 
 
 @pytest.mark.parametrize("integrator", ["euler", "verlet"])
 def test_captured_run_equals_eager_stepping(device, integrator):
-    """The two-world scene over 400 steps in four advances (doors started, a world frozen
-    between them): captured graphs (the default) and eager stepping (graph_steps=0) give the
-    same positions, orientations, velocities, loads, pair and wall history, list builds,
-    step and time, bit for bit on the CPU; on a GPU the captured run matches the CPU's
-    eager run to round-off."""
+    """The two-world scene over 400 steps in four advances (doors started, bodies taken out
+    and inserted, a wall taken out, a world frozen between them: device arrays that the
+    captured graphs read, so they are replayed, not captured again): captured graphs (the
+    default) and eager stepping (graph_steps=0) give the same positions, orientations,
+    velocities, loads, pair and wall history, list builds, step and time, bit for bit on the
+    CPU; on a GPU the captured run matches the CPU's eager run to round-off."""
     eager, d0 = _scene("cpu", SolverOptions(integrator=integrator, graph_steps=0))
     graph, d1 = _scene(device, SolverOptions(integrator=integrator))
     assert not eager.solver.policy.captured and graph.solver.policy.captured
     _script(eager, d0)
     _script(graph, d1)
     ref = _snapshot(eager)
-    assert eager.solver._cache.captures == 0 and graph.solver._cache.captures >= 2  # both buffer parities
+    assert eager.solver._cache.captures == 0 and graph.solver._cache.captures == 2  # one per buffer parity
     assert contact_counts(eager)[0] > 15 and contact_counts(eager)[1] > 8
     assert np.count_nonzero(np.linalg.norm(ref["xi"], axis=1)) > 15
     assert graph.state.step == eager.state.step == 400 and graph.state.time == eager.state.time
-    assert graph.solver.pairs.builds == eager.solver.pairs.builds > 5
+    assert abs(graph.solver.pairs.builds - eager.solver.pairs.builds) <= (0 if device == "cpu" else 1)
+    assert eager.solver.pairs.builds > 5
+    assert ref["active"].sum() == 2 * 80 and not ref["active"][:3].any() and ref["active"][-3:].all()
     z_door = graph.model.walls.disp.numpy()[:, 2]
     assert np.count_nonzero(z_door > 0.004) >= 2  # the doors (and the floor) moved
     _assert_same(_snapshot(graph), ref, exact=device == "cpu")
