@@ -390,7 +390,7 @@ class PairList:
             L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
         else:  # count, scan, list
             L.chunked(_search, ns, self._search_args(state, COUNT))
-            wp.utils.array_scan(self.counts, self.offsets, inclusive=False)
+            L.scan(self.counts, self.offsets)
             L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
             L.chunked(_search, ns, self._search_args(state, FILL))
         self.valid = True

@@ -34,7 +34,41 @@ import logging
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
+
 log = logging.getLogger(__name__)
+
+SCAN_CHUNKS = 1024  # threads of the first and last pass of :meth:`LaunchCache.scan` (own kernels)
+
+
+@wp.kernel
+def _scan_chunk_sums(a: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32), n: int, chunk: int):
+    t = wp.tid()
+    s = wp.int32(0)
+    for i in range(t * chunk, wp.min((t + 1) * chunk, n)):
+        s += a[i]
+    sums[t] = s
+
+
+@wp.kernel
+def _scan_sums(sums: wp.array(dtype=wp.int32), count: int):
+    """Exclusive scan of the chunk sums in place (one thread)."""
+    run = wp.int32(0)
+    for t in range(count):
+        s = sums[t]
+        sums[t] = run
+        run += s
+
+
+@wp.kernel
+def _scan_chunks(a: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32), out: wp.array(dtype=wp.int32), n: int,
+                 chunk: int):
+    t = wp.tid()
+    run = sums[t]
+    for i in range(t * chunk, wp.min((t + 1) * chunk, n)):
+        s = a[i]
+        out[i] = run
+        run += s
 
 # Elements per CPU thread. Warp runs a CPU launch's threads one after the other, each first
 # copying the kernel's arguments (some kB for the engine's structs): a few long threads cost
@@ -88,6 +122,13 @@ class LaunchCache:
         self.graphs: dict = {}  # the caller's captured graphs, dropped with the recordings
         self.captures = 0  # graphs captured so far
         self.replays = 0  # graph launches so far
+        # exclusive scans by the engine's own kernels (CUDA: Warp's array_scan takes temporary
+        # storage per call, an allocation that a graph's conditional body cannot hold); on the
+        # CPU Warp's scan is recorded into the graph as it is
+        self.own_scan = self.device.is_cuda
+        self._scan_sums: dict = {}
+        self._capturing = False
+        self._views: dict = {}  # host views of condition flags (CPU)
 
     @staticmethod
     def _signature(inputs, vary) -> tuple:
@@ -115,11 +156,38 @@ class LaunchCache:
         self._cmds.clear()
         self.graphs.clear()
 
+    def scan(self, a, out):
+        """Exclusive scan of the int32 array ``a`` into ``out`` (same length), capturable on
+        every device: Warp's ``array_scan`` on the CPU; with :attr:`own_scan` (CUDA), three
+        launches of the engine's own (chunk sums, their scan, the chunks), no allocation
+        after the first call for a length."""
+        n = a.shape[0]
+        if not self.own_scan:
+            wp.utils.array_scan(a, out, inclusive=False)
+            return
+        if n == 0:
+            return
+        chunk = (n + SCAN_CHUNKS - 1) // SCAN_CHUNKS
+        threads = (n + chunk - 1) // chunk
+        sums = self._scan_sums.get(threads)
+        if sums is None:
+            sums = self._scan_sums[threads] = wp.zeros(threads, dtype=wp.int32, device=self.device)
+        self.launch(_scan_chunk_sums, threads, [a, sums, n, chunk])
+        self.launch(_scan_sums, 1, [sums, threads])
+        self.launch(_scan_chunks, threads, [a, sums, out, n, chunk])
+
     # ---------------------------------------------------------------- graphs
     def cond(self, flag, body, **kwargs):
         """``body(**kwargs)`` if ``flag[0]`` is nonzero: a device condition when captured, a
-        host read of the flag otherwise."""
-        wp.capture_if(flag, on_true=body, **kwargs)
+        host read of the flag otherwise (on the CPU through a NumPy view of its memory)."""
+        if self._capturing or not self.device.is_cpu:
+            wp.capture_if(flag, on_true=body, **kwargs)
+            return
+        view = self._views.get(id(flag))
+        if view is None or view[0] is not flag:
+            view = self._views[id(flag)] = (flag, flag.numpy())
+        if view[1][0]:
+            body(**kwargs)
 
     def loop(self, flag, body, **kwargs):
         """``body(**kwargs)`` while ``flag[0]`` is nonzero (the body clears it)."""
@@ -127,8 +195,12 @@ class LaunchCache:
 
     def capture(self, issue):
         """The graph of what ``issue()`` launches (nothing runs now)."""
-        with wp.ScopedCapture(device=self.device) as cap:
-            issue()
+        self._capturing = True
+        try:
+            with wp.ScopedCapture(device=self.device) as cap:
+                issue()
+        finally:
+            self._capturing = False
         self.captures += 1
         return cap.graph
 

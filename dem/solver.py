@@ -185,6 +185,8 @@ class Solver:
         self._run = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device=dev)
         self._run_host = np.zeros(integrate.RUN_SLOTS, dtype=np.int32)
         self._clock = self._run[CLOCK:CLOCK + 1]  # the step number, as the wall kernels read it (one view)
+        # on the CPU the host reads and writes the record in place (a NumPy view of its memory)
+        self._run_view = self._run.numpy() if model.device.is_cpu else None
 
     # ---------------------------------------------------------------- host views of device flags
     def _set(self, arr, index: int, value: int):
@@ -247,7 +249,7 @@ class Solver:
                      [state.kin, m.spheres, m.bodies, m.pairs, m.walls, state.wall_hist, self.pairs.skin, self.dt,
                       self.contact_options, state.loads, self.wall_cand, self.wall_ncand, control.arrays])
             L.launch(contacts.near_wall_flags, ns, [self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist])
-            wp.utils.array_scan(self._near_flag, self._near_pos, inclusive=False)
+            L.scan(self._near_flag, self._near_pos)
             L.launch(contacts.near_wall_scatter, ns, [self._near_flag, self._near_pos, self.near, self.near_count])
 
     @property
@@ -286,12 +288,13 @@ class Solver:
     def _step_body(self, state_in, state_out, control):
         L = self._cache
         L.cond(self._flags, self._rebuild_body, state_in=state_in, state_out=state_out, control=control)
-        L.launch(integrate.stop_on_overflow, 1, [self._run, self.pairs.status])
         L.cond(self._run, self._advance_body, state_in=state_in, state_out=state_out, control=control)
 
     def _rebuild_body(self, state_in, state_out, control):
         self.rebuild_lists(state_in, state_out, control, check=False)
         self._cache.launch(integrate.set_flag, 1, [self._need_loads, 0, 1])
+        # a list that did not fit stops the run before the step (only a rebuild can overflow)
+        self._cache.launch(integrate.stop_on_overflow, 1, [self._run, self.pairs.status])
 
     def _initial_loads(self, state_in, state_out, control):
         # loads of the initial configuration; the history written here is discarded
@@ -354,7 +357,13 @@ class Solver:
         return graph
 
     def _read_run(self) -> np.ndarray:
-        return self._run.numpy()
+        return self._run_view if self._run_view is not None else self._run.numpy()
+
+    def _write_run(self, r: np.ndarray):
+        if self._run_view is not None:
+            self._run_view[:] = r
+        else:
+            self._run.assign(r)
 
     def run(self, state, spare, control, steps: int, captured: bool | None = None) -> RunResult:
         """Advance ``state`` (double-buffered with ``spare``) by up to ``steps`` steps under
@@ -386,12 +395,12 @@ class Solver:
             r = self._run_host
             r[:] = 0
             r[RUN], r[CLOCK], r[TARGET], r[BAD_BODY] = 1, state.step, state.step + k, integrate.NO_BAD_BODY
-            self._run.assign(r)
+            self._write_run(r)
             if graph:
                 self._cache.replay(g)
             else:
                 self._eager(state, spare, control, k)
-            r = self._read_run()
+            r = self._read_run().copy()
             n = int(r[CLOCK]) - state.step
             if n:  # the host's clock: the time summed step by step, as an eager loop would
                 t, dt, s0 = state.time, self.dt, state.step

@@ -11,7 +11,7 @@ import warp as wp
 from dem.builder import ModelBuilder
 from dem.clump import sinter_template
 from dem.diagnostics import contact_counts
-from dem.launch import StepPolicy
+from dem.launch import LaunchCache, StepPolicy
 from dem.materials import Interaction, Material
 from dem.motion import Motion
 from dem.placement import random_in_box
@@ -250,3 +250,38 @@ def test_graph_steps_caps_the_steps_per_launch(device):
 def test_graph_steps_outside_the_allowed_set_is_refused(bad):
     with pytest.raises(ValueError, match=r"graph_steps = .* is not allowed"):
         SolverOptions(graph_steps=bad)
+
+
+@pytest.mark.parametrize("n", [1, 7, 1024, 1025, 5000])
+def test_own_scan_is_the_exclusive_prefix_sum(device, n):
+    """The engine's own scan (the CUDA policy: no temporary storage inside a graph) gives the
+    exclusive prefix sums of random counts, also when captured and replayed on new data."""
+    cache = LaunchCache(device)
+    cache.own_scan = True
+    rng = np.random.default_rng(n)
+    a = wp.array(rng.integers(0, 9, n).astype(np.int32), device=device)
+    out = wp.zeros(n, dtype=wp.int32, device=device)
+    cache.scan(a, out)
+    want = np.concatenate([[0], np.cumsum(a.numpy())[:-1]])
+    assert np.array_equal(out.numpy(), want)
+    graph = cache.capture(lambda: cache.scan(a, out))
+    b = rng.integers(0, 9, n).astype(np.int32)
+    a.assign(b)
+    cache.replay(graph)
+    assert np.array_equal(out.numpy(), np.concatenate([[0], np.cumsum(b)[:-1]]))
+
+
+def test_count_scan_fill_lists_inside_a_graph(device):
+    """The GPU's list build (count, scan with the engine's own kernels, fill) captured in a
+    graph, here forced on the CPU too, with overflows: the trajectory and list of the CPU's
+    eager one-pass build, slot for slot."""
+    graph = _pile(device, 16)
+    graph.solver._cache.serial = False
+    graph.solver._cache.own_scan = True
+    eager = _pile("cpu", 16, graph_steps=0)
+    for sim in (graph, eager):
+        sim.advance(700)
+    pg, pe = graph.solver.pairs, eager.solver.pairs
+    assert pg.overflows == pe.overflows >= 1 and pg.builds == pe.builds and pg.total > 500
+    assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else True
+    _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
