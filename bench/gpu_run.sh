@@ -7,7 +7,8 @@
 # Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
 # a carried .wcache/ (bench/aot_cuda.py) seeds it.
 # Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T32, T8, TW, TR, RIGS,
-# RIG_CAP, TT, PYTEST_ARGS; B128=0 skips the 128-thread-block line.
+# RIG_CAP, TT, TS, PYTEST_ARGS; B128=0 skips the 128-thread-block line. Runs are captured graphs
+# (the default launch policy); the --eager lines are the same cases stepped from Python.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache}
 OUT=${OUT:-/tmp/out}
@@ -28,6 +29,12 @@ if [ "$what" = bench ] || [ "$what" = all ]; then
     psps=$(echo "$one" | grep -o 'psps=[0-9.e+]*' | tail -n1 | sed 's/psps=//')
     steps8=${STEPS8:-$(python3 -c "print(max(500, min(5000, int(float('${psps:-1e8}') * (${T8:-160} - 60) / 8e6 / 100) * 100)))")}
     timeout ${T8:-160} python3 bench/settle_box.py --device cuda:0 --n 8000000 --steps $steps8
+    # per-step host time: small models, captured (the default) against eager stepping
+    for n in 1 1000; do
+      timeout ${TS:-60} python3 bench/settle_box.py --device cuda:0 --n $n --steps 20000
+      timeout ${TS:-60} python3 bench/settle_box.py --device cuda:0 --n $n --steps 5000 --eager
+    done
+    timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps 1000 --eager
     for w in ${WORLDS:-1 16 128 512}; do
       timeout $((${TW:-30} + w / 10)) python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds $w --steps ${STEPSW:-2000} --vary-friction
     done
