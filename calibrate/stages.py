@@ -87,6 +87,7 @@ def with_experiments(campaign: Campaign, directory: Path) -> Campaign:
 def _stats_of(rows, kpi):
     s = rules.replicate_stats(kpi_values(rows, kpi))
     s["failed"] = sum(r.status == "failed" for r in rows)
+    s["missing"] = sum(r.ok and r.kpis is not None and kpi not in r.kpis for r in rows)  # measured, not this KPI
     s["suspect"] = sum(r.rig_status == "suspect" for r in rows)
     s["errors"] = sorted({(r.error or "").splitlines()[0] for r in rows if r.status == "failed" and r.error})
     return s

@@ -41,9 +41,10 @@ class WorldResult:
     status : {"ok", "suspect", "failed"}
         "ok": every KPI measured and every stage ended on its criterion; "suspect": KPIs
         measured but a stage ended on its time cap with the material still moving, the
-        image measurement did not pass imaging's quality gates, or the mass balance does
-        not close (``warnings`` says which); "failed": the world
-        diverged or a KPI could not be measured (``error`` says why).
+        image measurement did not pass imaging's quality gates, the mass balance does
+        not close, or some KPIs (not all) could not be measured (``warnings`` says which;
+        the measured ones are kept); "failed": the world diverged or no KPI could be
+        measured (``error`` says why).
     kpis : dict
         ``{name: value}`` for the rig's ``kpi_names`` (deg, kg/m^3, dimensionless).
     error : str or None
@@ -150,6 +151,22 @@ def build_batch(rig: Rig, params_list, cfg: RigConfig, device="cpu") -> Batch:
     return Batch(rig, params_list, cfg, sim, setups, world_cfgs, time.perf_counter() - t0)
 
 
+def missing_kpis(names, measured: dict, errors: dict) -> tuple[list, str]:
+    """The KPIs of ``names`` not in ``measured`` and a text naming each with its error
+    (``errors`` by KPI name, or by its stem: ``aor`` for ``aor_left``).
+
+    Examples
+    --------
+    >>> missing_kpis(["aor", "aor_left", "aor_positions"], {"aor_positions": 31.2}, {"aor": "NoEdgeError: flat"})
+    (['aor', 'aor_left'], 'aor: NoEdgeError: flat; aor_left: NoEdgeError: flat')
+    >>> missing_kpis(["aor"], {"aor": 40.1}, {})
+    ([], '')
+    """
+    missing = [k for k in names if k not in measured]
+    text = "; ".join(f"{k}: {errors.get(k, errors.get(k.split('_')[0], 'not measured'))}" for k in missing)
+    return missing, text
+
+
 def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
     """Screenshots, KPIs and records of every world after its run."""
     from dem.render import render_simulation
@@ -176,11 +193,11 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
         m = rig.measure(image, world_spheres(sim.model, sim.state, su.world), su, wc)
         res.kpis = {k: float(m[k]) for k in rig.kpi_names if k in m and m[k] is not None and np.isfinite(m[k])}
         details["measurement"] = {k: v for k, v in m.items() if k not in rig.kpi_names}
-        missing = [k for k in rig.kpi_names if k not in res.kpis]
-        if missing:
-            errs = m.get("errors", {})
-            res.status = "failed"
-            res.error = "; ".join(f"{k}: {errs.get(k, errs.get(k.split('_')[0], 'not measured'))}" for k in missing)
+        missing, text = missing_kpis(rig.kpi_names, res.kpis, m.get("errors", {}))
+        if missing and res.kpis:  # the others were measured: kept, the run is suspect and says what is missing
+            res.warnings.append(f"not measured: {text}")
+        elif missing:
+            res.status, res.error = "failed", text
         for r in run.records:
             if r.note:
                 res.warnings.append(f"stage {r.name} {r.note}")
@@ -190,7 +207,7 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
                    for key, v in details["measurement"].items() if isinstance(v, dict) and v.get("status", "ok") != "ok"]
         res.warnings += [f"the screenshot's {d} (imaging's quality gates)" for d in doubted]
         moving = any(r.ended == "time cap" and r.ke_end >= wc.stages.ke_threshold for r in run.records)
-        if res.status == "ok" and (moving or doubted or not details["mass_balance"]["balanced"]):
+        if res.status == "ok" and (moving or doubted or missing or not details["mass_balance"]["balanced"]):
             res.status = "suspect"
         out.append(res)
     return out

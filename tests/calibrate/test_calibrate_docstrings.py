@@ -9,7 +9,7 @@ import pytest
 
 MODULES = ["calibrate.campaign", "calibrate.calibrated", "calibrate.cli", "calibrate.decisions", "calibrate.executors",
            "calibrate.experiments", "calibrate.ledger", "calibrate.provenance", "calibrate.report", "calibrate.runner",
-           "calibrate.stages"]
+           "calibrate.stages", "calibrate.rigs.batch"]
 
 
 @pytest.mark.parametrize("name", MODULES)
