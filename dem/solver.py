@@ -185,8 +185,14 @@ class Solver:
         self._run = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device=dev)
         self._run_host = np.zeros(integrate.RUN_SLOTS, dtype=np.int32)
         self._clock = self._run[CLOCK:CLOCK + 1]  # the step number, as the wall kernels read it (one view)
-        # on the CPU the host reads and writes the record in place (a NumPy view of its memory)
-        self._run_view = self._run.numpy() if model.device.is_cpu else None
+        # the host reads and writes the record in place on the CPU (a NumPy view of its memory),
+        # through a pinned host copy on a GPU (no allocation per launch)
+        if model.device.is_cpu:
+            self._run_view = self._run.numpy()
+            self._run_pinned = None
+        else:
+            self._run_pinned = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device="cpu", pinned=True)
+            self._run_view = None
 
     # ---------------------------------------------------------------- host views of device flags
     def _set(self, arr, index: int, value: int):
@@ -357,13 +363,18 @@ class Solver:
         return graph
 
     def _read_run(self) -> np.ndarray:
-        return self._run_view if self._run_view is not None else self._run.numpy()
+        if self._run_view is not None:
+            return self._run_view
+        wp.copy(self._run_pinned, self._run)
+        wp.synchronize_device(self.model.device)
+        return self._run_pinned.numpy()
 
     def _write_run(self, r: np.ndarray):
         if self._run_view is not None:
             self._run_view[:] = r
         else:
-            self._run.assign(r)
+            self._run_pinned.numpy()[:] = r
+            wp.copy(self._run, self._run_pinned)
 
     def run(self, state, spare, control, steps: int, captured: bool | None = None) -> RunResult:
         """Advance ``state`` (double-buffered with ``spare``) by up to ``steps`` steps under

@@ -17,6 +17,7 @@ from dem.motion import Motion
 from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import NonFiniteStateError, SolverOptions
+from dem.state import MAX_WALL_CONTACTS
 from test_list_capacity import _all_pointers
 from test_list_capacity import _pile as pile
 
@@ -61,10 +62,15 @@ def _scene(device, options, n=80, seed=4):
 def _snapshot(sim):
     st = sim.state
     n = sim.solver.pairs.total
-    return dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
-                xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
-                wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
-                active=st.active(), removed=st.removed_counts())
+    out = dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
+               xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
+               wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
+               active=st.active(), removed=st.removed_counts())
+    out = {k: np.array(v, copy=True) for k, v in out.items()}  # on the CPU .numpy() is a view of the live buffer
+    slots = MAX_WALL_CONTACTS
+    used = np.arange(len(out["wall_xi"])) % slots < np.repeat(out["wall_count"], slots)
+    out["wall_xi"][~used] = 0.0  # slots past a sphere's count hold what an earlier contact left
+    return out
 
 
 def _assert_same(got, ref, exact):
@@ -285,3 +291,26 @@ def test_count_scan_fill_lists_inside_a_graph(device):
     assert pg.overflows == pe.overflows >= 1 and pg.builds == pe.builds and pg.total > 500
     assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else True
     _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
+
+
+def test_restore_into_a_running_simulation_drops_its_graphs(device, tmp_path):
+    """A snapshot at step 201 (a door moving, lists and history live), the run continued to
+    step 300 in graphs; the same simulation restored to step 201 and advanced 99 steps
+    again: its graphs are dropped and captured anew, and it reaches the state of step 300."""
+    from dem.snapshots import SnapshotWriter, restore
+
+    sim, ids = _scene(device, SolverOptions())
+    sim.advance(151)
+    sim.start_motion(ids["door0"])
+    sim.advance(50)
+    path = tmp_path / "run.h5"
+    with SnapshotWriter(path, sim) as out:
+        out.write()
+    sim.advance(99)
+    ref = _snapshot(sim)
+    captures = sim.solver._cache.captures
+    restore(sim, path, 201)
+    assert sim.state.step == 201 and not sim.solver._cache.graphs
+    sim.advance(99)
+    assert sim.state.step == 300 and sim.solver._cache.captures > captures
+    _assert_same(_snapshot(sim), ref, exact=device == "cpu")
