@@ -160,6 +160,7 @@ STOP = 3
 BAD_BODY = 4
 BAD_STEP = 5
 REMOVED_ANY = 6  # 1 if a body left its domain during the run
+BAD_WORLD = 7  # the world of BAD_BODY
 RUN_SLOTS = 8
 STOP_NONE = 0
 STOP_DONE = 1  # TARGET reached
@@ -184,8 +185,8 @@ def set_flag(a: wp.array(dtype=wp.int32), index: int, value: int):
 
 @wp.kernel
 def end_step(run: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), need_loads: wp.array(dtype=wp.int32),
-             verlet: int):
-    """Close a step: on a non-finite body, record it (body, step) and stop the run without
+             body_world: wp.array(dtype=wp.int32), verlet: int):
+    """Close a step: on a non-finite body, record it (body, world, step) and stop the run without
     advancing the clock (the output state is void, the input the last finite one); else
     advance the clock and stop at the target."""
     if verlet != 0:
@@ -195,6 +196,7 @@ def end_step(run: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), nee
         run[RUN] = 0
         run[STOP] = STOP_BAD
         run[BAD_BODY] = bad
+        run[BAD_WORLD] = body_world[bad]
         run[BAD_STEP] = run[CLOCK] + 1
         flags[FLAG_REBUILD] = 0
         return

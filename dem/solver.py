@@ -24,7 +24,7 @@ import warp as wp
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
-from .integrate import BAD_BODY, BAD_STEP, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
+from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
 from .launch import LaunchCache, StepPolicy
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
@@ -335,7 +335,7 @@ class Solver:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
             L.launch(contacts.wall_drift_flag, m.n_walls,
                      [m.walls, control.arrays, self._clock, 2, dt, 0.5 * self.pairs.skin, self._flags])
-        L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, 1 if verlet else 0])
+        L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, m.bodies.world, 1 if verlet else 0])
 
     def _two_steps(self, a, b, control):
         self._step(a, b, control)
@@ -427,8 +427,7 @@ class Solver:
                           state.removed.numpy().tolist())
             stop = int(r[STOP])
             if stop == STOP_BAD:
-                b, step = int(r[BAD_BODY]), int(r[BAD_STEP])
-                world = int(self.model.host["body_world"][b])
+                b, world, step = int(r[BAD_BODY]), int(r[BAD_WORLD]), int(r[BAD_STEP])
                 err = NonFiniteStateError(
                     f"non-finite position or velocity at step {step} (t = {state.time + self.dt:.6g} s): "
                     f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping "
