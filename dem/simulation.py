@@ -3,7 +3,7 @@
 import logging
 
 from .control import Control
-from .solver import NonFiniteStateError, Solver, SolverOptions
+from .solver import NonFiniteStateError, Solver, SolverOptions  # noqa: F401 (NonFiniteStateError: what advance raises)
 from .state import State
 
 log = logging.getLogger(__name__)

@@ -11,7 +11,7 @@ import warp as wp
 from dem.builder import ModelBuilder
 from dem.clump import sinter_template
 from dem.diagnostics import contact_counts
-from dem.launch import LaunchCache, StepPolicy
+from dem.launch import LaunchCache
 from dem.materials import Interaction, Material
 from dem.motion import Motion
 from dem.placement import random_in_box
@@ -19,7 +19,6 @@ from dem.simulation import Simulation
 from dem.solver import NonFiniteStateError, SolverOptions
 from dem.state import MAX_WALL_CONTACTS
 from test_list_capacity import _all_pointers
-from test_list_capacity import _pile as pile
 
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 1e7, 0.25)
@@ -199,21 +198,33 @@ def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device):
     _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
 
 
-def _pile(device, capacity, graph_steps=None):
-    """The settling pile of test_list_capacity (400 spheres in an open box), under the
-    launch policy of ``graph_steps``."""
-    sim = pile(device, capacity=capacity)
-    sim.solver.policy = StepPolicy(sim.model.device, graph_steps)
-    return sim
+def _pile(device, capacity, graph_steps=None, integrator="euler", n=400, seed=3):
+    """The settling pile of test_list_capacity (400 polydisperse spheres thrown into an open
+    box: the list is rebuilt every few steps and grows threefold), with ``graph_steps`` and
+    ``integrator``."""
+    b = ModelBuilder()
+    g = b.add_material(GRAIN)
+    s = b.add_material(STEEL)
+    b.set_interaction(g, g, Interaction(0.5, 0.1, 0.5))
+    b.set_interaction(g, s, Interaction(0.5, 0.1, 0.5))
+    w = b.add_world()
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(2e-3, 4e-3, n)
+    b.add_spheres(w, random_in_box(r, (-0.025, -0.025, 0.0), (0.025, 0.025, 0.09), rng=rng), r, g,
+                  velocities=rng.normal(0.0, 0.1, (n, 3)) + (0.0, 0.0, -1.5))
+    b.add_box(w, (0.0, 0.0, 0.05), (0.025, 0.025, 0.05), s, open_faces=("+z",))
+    opts = SolverOptions(pair_capacity=capacity, graph_steps=graph_steps, integrator=integrator)
+    return Simulation(*b.finalize(device), opts)
 
 
-def test_overflow_in_a_graph_grows_the_list_and_captures_again(device):
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_overflow_in_a_graph_grows_the_list_and_captures_again(device, integrator):
     """A list of 16 slots overflows as the pile forms, inside captured runs of 500 steps:
     each overflow stops the graph at the rebuild, the list grows on the host, the graph is
     captured again and the run goes on; the trajectory is the eager run's (bitwise on the
     CPU) and the builds are the same."""
-    graph = _pile(device, 16)
-    eager = _pile("cpu", 16, graph_steps=0)
+    graph = _pile(device, 16, integrator=integrator)
+    eager = _pile("cpu", 16, graph_steps=0, integrator=integrator)
     for _ in range(3):
         graph.advance(500)
         eager.advance(500)
