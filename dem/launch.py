@@ -39,6 +39,9 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 log = logging.getLogger(__name__)
 
 SCAN_CHUNKS = 1024  # threads of the first and last pass of :meth:`LaunchCache.scan` (own kernels)
+# steps per graph launch by default (StepPolicy): a launch of a one-sphere model takes some
+# 10 ms on the CPU at this length, of a GPU model some 10 ms or more
+GRAPH_STEPS = {"cpu": 2000, "cuda": 10000}
 
 
 @wp.kernel
@@ -237,18 +240,25 @@ class StepPolicy:
     ----------
     device : warp device
     graph_steps : int, optional
-        None: captured, as many steps per launch as asked for; 0: eager; k > 0: captured, at
-        most k steps per launch.
+        None: captured, at most :data:`GRAPH_STEPS` of the device kind per launch; 0: eager;
+        k > 0: captured, at most k steps per launch.
+
+    A launch returns to Python only at its end, so the cap bounds how long a Ctrl-C or a
+    log line waits; the host's cost per launch (write the record, replay, read it back:
+    some 10 us on the CPU, a few tens with a GPU's copies and synchronisation) is below a
+    percent of a launch of the default length for any model.
     """
 
     def __init__(self, device, graph_steps: int | None = None):
         self.device = wp.get_device(device)
+        if graph_steps is None:
+            graph_steps = GRAPH_STEPS["cuda" if self.device.is_cuda else "cpu"]
         self.graph_steps = graph_steps
         self.captured = graph_steps != 0 and graphs_supported(self.device)
 
     def steps_per_launch(self, remaining: int) -> int:
         """Steps the next launch takes out of ``remaining``."""
-        if self.captured and self.graph_steps:
+        if self.captured:
             return min(remaining, self.graph_steps)
         return remaining
 

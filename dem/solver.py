@@ -85,9 +85,10 @@ class SolverOptions:
         Launch policy of :meth:`dem.simulation.Simulation.advance` (see
         :class:`dem.launch.StepPolicy`): None (default) runs the steps as captured graphs
         (two steps A -> B -> A replayed in a loop on the device, on the CPU and on CUDA
-        12.4+), as many steps per graph launch as the call asks for; a positive number caps
-        the steps per launch; 0 steps eagerly (one launch per kernel, the step's flags read
-        back every step). The trajectory is the same, bit for bit on the CPU.
+        12.4+), up to :data:`dem.launch.GRAPH_STEPS` steps per graph launch (2000 on the CPU,
+        10000 on CUDA); a positive number sets that cap; 0 steps eagerly (one launch per
+        kernel, the step's flags read back every step). The trajectory is the same, bit for
+        bit on the CPU.
     """
 
     dt: float | None = None
