@@ -332,3 +332,70 @@ def test_restore_into_a_running_simulation_drops_its_graphs(device, tmp_path):
     sim.advance(99)
     assert sim.state.step == 300 and sim.solver._cache.captures > captures
     _assert_same(_snapshot(sim), ref, exact=device == "cpu")
+
+
+@wp.kernel
+def _add_one(a: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    a[i] = a[i] + 1
+
+
+@wp.kernel
+def _count_down(n: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32), odd: wp.array(dtype=wp.int32)):
+    n[0] = n[0] - 1
+    odd[0] = n[0] % 2
+    if n[0] <= 0:
+        keep[0] = 0
+
+
+def test_warp_records_what_a_step_uses_inside_a_cpu_capture():
+    """What the engine's steps rely on in a CPU capture (Warp's APIC recording): recorded
+    launches, zero_, copy (with count), array_scan and radix_sort_pairs are recorded, not run,
+    at capture, and replayed by capture_launch on the data of the moment; capture_if and
+    capture_while (with a capture_if inside) take their conditions at replay."""
+    dev = "cpu"
+    a = wp.zeros(4, dtype=wp.int32, device=dev)
+    z = wp.full(4, 7, dtype=wp.int32, device=dev)
+    src = wp.array([1, 2, 3, 4], dtype=wp.int32, device=dev)
+    dst = wp.zeros(4, dtype=wp.int32, device=dev)
+    counts = wp.zeros(5, dtype=wp.int32, device=dev)
+    offsets = wp.zeros(5, dtype=wp.int32, device=dev)
+    keys = wp.zeros(10, dtype=wp.int32, device=dev)
+    values = wp.zeros(10, dtype=wp.int32, device=dev)
+    cmd = wp.launch(_add_one, 4, inputs=[a], device=dev, record_cmd=True)
+    with wp.ScopedCapture(device=dev) as cap:
+        cmd.launch()
+        z.zero_()
+        wp.copy(dst, src, count=2)
+        wp.utils.array_scan(counts, offsets, inclusive=False)
+        wp.utils.radix_sort_pairs(keys, values, 5)
+    assert a.numpy().tolist() == [0] * 4 and z.numpy().tolist() == [7] * 4 and dst.numpy().tolist() == [0] * 4
+    rng = np.random.default_rng(1)
+    c = rng.integers(0, 5, 5).astype(np.int32)
+    k = rng.integers(0, 100, 5).astype(np.int32)
+    counts.assign(c)
+    keys.assign(np.concatenate([k, np.zeros(5, np.int32)]))
+    values.assign(np.arange(10, dtype=np.int32))
+    wp.capture_launch(cap.graph)
+    wp.capture_launch(cap.graph)
+    assert a.numpy().tolist() == [2] * 4 and z.numpy().tolist() == [0] * 4 and dst.numpy().tolist() == [1, 2, 0, 0]
+    assert offsets.numpy().tolist() == [0] + np.cumsum(c)[:-1].tolist()
+    assert keys.numpy()[:5].tolist() == sorted(k.tolist())
+    assert values.numpy()[:5].tolist() == np.argsort(k, kind="stable").tolist()
+
+    n = wp.zeros(1, dtype=wp.int32, device=dev)
+    keep = wp.zeros(1, dtype=wp.int32, device=dev)
+    odd = wp.zeros(1, dtype=wp.int32, device=dev)
+    hits = wp.zeros(1, dtype=wp.int32, device=dev)
+
+    def body():
+        wp.launch(_count_down, 1, inputs=[n, keep, odd], device=dev)
+        wp.capture_if(odd, on_true=lambda: wp.launch(_add_one, 1, inputs=[hits], device=dev))
+
+    with wp.ScopedCapture(device=dev) as cap:
+        wp.capture_while(keep, body)
+    for start, want_hits in ((7, 3), (4, 3 + 2)):
+        n.assign([start])
+        keep.assign([1])
+        wp.capture_launch(cap.graph)
+        assert n.numpy()[0] == 0 and keep.numpy()[0] == 0 and hits.numpy()[0] == want_hits
