@@ -179,12 +179,13 @@ def test_non_finite_body_stops_the_graph_at_its_step(device, integrator):
     _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
 
 
-def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device):
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device, integrator):
     """With on_diverged, the captured advance(40) freezes world 1 at step n, retakes the
     step for the others and reaches step 40: the handler saw the error once; the frozen
     sphere kept its last finite position; the others fell as in an eager run."""
-    sim = _runaway(device)
-    ref = _runaway("cpu")
+    sim = _runaway(device, integrator)
+    ref = _runaway("cpu", integrator)
     ref.solver.policy.captured = False
     got, want = [], []
     sim.advance(40, on_diverged=got.append)
