@@ -24,7 +24,7 @@ import warp as wp
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
-from .integrate import BAD_BODY, BAD_STEP, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
+from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
 from .launch import LaunchCache, StepPolicy
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
@@ -85,9 +85,10 @@ class SolverOptions:
         Launch policy of :meth:`dem.simulation.Simulation.advance` (see
         :class:`dem.launch.StepPolicy`): None (default) runs the steps as captured graphs
         (two steps A -> B -> A replayed in a loop on the device, on the CPU and on CUDA
-        12.4+), as many steps per graph launch as the call asks for; a positive number caps
-        the steps per launch; 0 steps eagerly (one launch per kernel, the step's flags read
-        back every step). The trajectory is the same, bit for bit on the CPU.
+        12.4+), up to :data:`dem.launch.GRAPH_STEPS` steps per graph launch (2000 on the CPU,
+        10000 on CUDA); a positive number sets that cap; 0 steps eagerly (one launch per
+        kernel, the step's flags read back every step). The trajectory is the same, bit for
+        bit on the CPU.
     """
 
     dt: float | None = None
@@ -185,8 +186,14 @@ class Solver:
         self._run = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device=dev)
         self._run_host = np.zeros(integrate.RUN_SLOTS, dtype=np.int32)
         self._clock = self._run[CLOCK:CLOCK + 1]  # the step number, as the wall kernels read it (one view)
-        # on the CPU the host reads and writes the record in place (a NumPy view of its memory)
-        self._run_view = self._run.numpy() if model.device.is_cpu else None
+        # the host reads and writes the record in place on the CPU (a NumPy view of its memory),
+        # through a pinned host copy on a GPU (no allocation per launch)
+        if model.device.is_cpu:
+            self._run_view = self._run.numpy()
+            self._run_pinned = None
+        else:
+            self._run_pinned = wp.zeros(integrate.RUN_SLOTS, dtype=wp.int32, device="cpu", pinned=True)
+            self._run_view = None
 
     # ---------------------------------------------------------------- host views of device flags
     def _set(self, arr, index: int, value: int):
@@ -329,7 +336,7 @@ class Solver:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
             L.launch(contacts.wall_drift_flag, m.n_walls,
                      [m.walls, control.arrays, self._clock, 2, dt, 0.5 * self.pairs.skin, self._flags])
-        L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, 1 if verlet else 0])
+        L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, m.bodies.world, 1 if verlet else 0])
 
     def _two_steps(self, a, b, control):
         self._step(a, b, control)
@@ -357,13 +364,18 @@ class Solver:
         return graph
 
     def _read_run(self) -> np.ndarray:
-        return self._run_view if self._run_view is not None else self._run.numpy()
+        if self._run_view is not None:
+            return self._run_view
+        wp.copy(self._run_pinned, self._run)
+        wp.synchronize_device(self.model.device)
+        return self._run_pinned.numpy()
 
     def _write_run(self, r: np.ndarray):
         if self._run_view is not None:
             self._run_view[:] = r
         else:
-            self._run.assign(r)
+            self._run_pinned.numpy()[:] = r
+            wp.copy(self._run, self._run_pinned)
 
     def run(self, state, spare, control, steps: int, captured: bool | None = None) -> RunResult:
         """Advance ``state`` (double-buffered with ``spare``) by up to ``steps`` steps under
@@ -416,8 +428,7 @@ class Solver:
                           state.removed.numpy().tolist())
             stop = int(r[STOP])
             if stop == STOP_BAD:
-                b, step = int(r[BAD_BODY]), int(r[BAD_STEP])
-                world = int(self.model.host["body_world"][b])
+                b, world, step = int(r[BAD_BODY]), int(r[BAD_WORLD]), int(r[BAD_STEP])
                 err = NonFiniteStateError(
                     f"non-finite position or velocity at step {step} (t = {state.time + self.dt:.6g} s): "
                     f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping "

@@ -11,14 +11,14 @@ import warp as wp
 from dem.builder import ModelBuilder
 from dem.clump import sinter_template
 from dem.diagnostics import contact_counts
-from dem.launch import LaunchCache, StepPolicy
+from dem.launch import LaunchCache
 from dem.materials import Interaction, Material
 from dem.motion import Motion
 from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import NonFiniteStateError, SolverOptions
+from dem.state import MAX_WALL_CONTACTS
 from test_list_capacity import _all_pointers
-from test_list_capacity import _pile as pile
 
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 1e7, 0.25)
@@ -61,14 +61,24 @@ def _scene(device, options, n=80, seed=4):
 def _snapshot(sim):
     st = sim.state
     n = sim.solver.pairs.total
-    return dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
-                xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
-                wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
-                active=st.active(), removed=st.removed_counts())
+    out = dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
+               xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
+               wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
+               active=st.active(), removed=st.removed_counts())
+    out = {k: np.array(v, copy=True) for k, v in out.items()}  # on the CPU .numpy() is a view of the live buffer
+    slots = MAX_WALL_CONTACTS
+    used = np.arange(len(out["wall_xi"])) % slots < np.repeat(out["wall_count"], slots)
+    out["wall_xi"][~used] = 0.0  # slots past a sphere's count hold what an earlier contact left
+    return out
 
 
 def _assert_same(got, ref, exact):
+    """Equal arrays (``exact``: the CPU), else equal to round-off (a GPU: atomic sums in another
+    order; there the pair history is compared only where both lists have the same length, a
+    rebuild a step apart giving another, equally valid, list)."""
     for key in ref:
+        if not exact and got[key].shape != ref[key].shape:
+            continue
         if exact or ref[key].dtype.kind in "ib":
             assert np.array_equal(got[key], ref[key]), key
         else:
@@ -169,12 +179,13 @@ def test_non_finite_body_stops_the_graph_at_its_step(device, integrator):
     _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
 
 
-def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device):
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device, integrator):
     """With on_diverged, the captured advance(40) freezes world 1 at step n, retakes the
     step for the others and reaches step 40: the handler saw the error once; the frozen
     sphere kept its last finite position; the others fell as in an eager run."""
-    sim = _runaway(device)
-    ref = _runaway("cpu")
+    sim = _runaway(device, integrator)
+    ref = _runaway("cpu", integrator)
     ref.solver.policy.captured = False
     got, want = [], []
     sim.advance(40, on_diverged=got.append)
@@ -188,26 +199,39 @@ def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device):
     _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
 
 
-def _pile(device, capacity, graph_steps=None):
-    """The settling pile of test_list_capacity (400 spheres in an open box), under the
-    launch policy of ``graph_steps``."""
-    sim = pile(device, capacity=capacity)
-    sim.solver.policy = StepPolicy(sim.model.device, graph_steps)
-    return sim
+def _pile(device, capacity, graph_steps=None, integrator="euler", n=400, seed=3):
+    """The settling pile of test_list_capacity (400 polydisperse spheres thrown into an open
+    box: the list is rebuilt every few steps and grows threefold), with ``graph_steps`` and
+    ``integrator``."""
+    b = ModelBuilder()
+    g = b.add_material(GRAIN)
+    s = b.add_material(STEEL)
+    b.set_interaction(g, g, Interaction(0.5, 0.1, 0.5))
+    b.set_interaction(g, s, Interaction(0.5, 0.1, 0.5))
+    w = b.add_world()
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(2e-3, 4e-3, n)
+    b.add_spheres(w, random_in_box(r, (-0.025, -0.025, 0.0), (0.025, 0.025, 0.09), rng=rng), r, g,
+                  velocities=rng.normal(0.0, 0.1, (n, 3)) + (0.0, 0.0, -1.5))
+    b.add_box(w, (0.0, 0.0, 0.05), (0.025, 0.025, 0.05), s, open_faces=("+z",))
+    opts = SolverOptions(pair_capacity=capacity, graph_steps=graph_steps, integrator=integrator)
+    return Simulation(*b.finalize(device), opts)
 
 
-def test_overflow_in_a_graph_grows_the_list_and_captures_again(device):
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_overflow_in_a_graph_grows_the_list_and_captures_again(device, integrator):
     """A list of 16 slots overflows as the pile forms, inside captured runs of 500 steps:
     each overflow stops the graph at the rebuild, the list grows on the host, the graph is
     captured again and the run goes on; the trajectory is the eager run's (bitwise on the
     CPU) and the builds are the same."""
-    graph = _pile(device, 16)
-    eager = _pile("cpu", 16, graph_steps=0)
+    graph = _pile(device, 16, integrator=integrator)
+    eager = _pile("cpu", 16, graph_steps=0, integrator=integrator)
     for _ in range(3):
         graph.advance(500)
         eager.advance(500)
     pg, pe = graph.solver.pairs, eager.solver.pairs
-    assert pg.overflows == pe.overflows >= 2 and pg.builds == pe.builds
+    assert pg.overflows >= 2 and pe.overflows >= 2
+    assert pg.overflows == pe.overflows and pg.builds == pe.builds or device != "cpu"
     assert graph.solver._cache.captures >= 1 + pg.overflows - 1  # captured again after each regrowth in a graph
     assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else pg.total > 800
     _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
@@ -282,6 +306,97 @@ def test_count_scan_fill_lists_inside_a_graph(device):
     for sim in (graph, eager):
         sim.advance(700)
     pg, pe = graph.solver.pairs, eager.solver.pairs
-    assert pg.overflows == pe.overflows >= 1 and pg.builds == pe.builds and pg.total > 500
+    assert pg.overflows >= 1 and pe.overflows >= 1 and pg.total > 500
+    assert pg.overflows == pe.overflows and pg.builds == pe.builds or device != "cpu"
     assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else True
     _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
+
+
+def test_restore_into_a_running_simulation_drops_its_graphs(device, tmp_path):
+    """A snapshot at step 201 (a door moving, lists and history live), the run continued to
+    step 300 in graphs; the same simulation restored to step 201 and advanced 99 steps
+    again: its graphs are dropped and captured anew, and it reaches the state of step 300."""
+    from dem.snapshots import SnapshotWriter, restore
+
+    sim, ids = _scene(device, SolverOptions())
+    sim.advance(151)
+    sim.start_motion(ids["door0"])
+    sim.advance(50)
+    path = tmp_path / "run.h5"
+    with SnapshotWriter(path, sim) as out:
+        out.write()
+    sim.advance(99)
+    ref = _snapshot(sim)
+    captures = sim.solver._cache.captures
+    restore(sim, path, 201)
+    assert sim.state.step == 201 and not sim.solver._cache.graphs
+    sim.advance(99)
+    assert sim.state.step == 300 and sim.solver._cache.captures > captures
+    _assert_same(_snapshot(sim), ref, exact=device == "cpu")
+
+
+@wp.kernel
+def _add_one(a: wp.array(dtype=wp.int32)):
+    i = wp.tid()
+    a[i] = a[i] + 1
+
+
+@wp.kernel
+def _count_down(n: wp.array(dtype=wp.int32), keep: wp.array(dtype=wp.int32), odd: wp.array(dtype=wp.int32)):
+    n[0] = n[0] - 1
+    odd[0] = n[0] % 2
+    if n[0] <= 0:
+        keep[0] = 0
+
+
+def test_warp_records_what_a_step_uses_inside_a_cpu_capture():
+    """What the engine's steps rely on in a CPU capture (Warp's APIC recording): recorded
+    launches, zero_, copy (with count), array_scan and radix_sort_pairs are recorded, not run,
+    at capture, and replayed by capture_launch on the data of the moment; capture_if and
+    capture_while (with a capture_if inside) take their conditions at replay."""
+    dev = "cpu"
+    a = wp.zeros(4, dtype=wp.int32, device=dev)
+    z = wp.full(4, 7, dtype=wp.int32, device=dev)
+    src = wp.array([1, 2, 3, 4], dtype=wp.int32, device=dev)
+    dst = wp.zeros(4, dtype=wp.int32, device=dev)
+    counts = wp.zeros(5, dtype=wp.int32, device=dev)
+    offsets = wp.zeros(5, dtype=wp.int32, device=dev)
+    keys = wp.zeros(10, dtype=wp.int32, device=dev)
+    values = wp.zeros(10, dtype=wp.int32, device=dev)
+    cmd = wp.launch(_add_one, 4, inputs=[a], device=dev, record_cmd=True)
+    with wp.ScopedCapture(device=dev) as cap:
+        cmd.launch()
+        z.zero_()
+        wp.copy(dst, src, count=2)
+        wp.utils.array_scan(counts, offsets, inclusive=False)
+        wp.utils.radix_sort_pairs(keys, values, 5)
+    assert a.numpy().tolist() == [0] * 4 and z.numpy().tolist() == [7] * 4 and dst.numpy().tolist() == [0] * 4
+    rng = np.random.default_rng(1)
+    c = rng.integers(0, 5, 5).astype(np.int32)
+    k = rng.integers(0, 100, 5).astype(np.int32)
+    counts.assign(c)
+    keys.assign(np.concatenate([k, np.zeros(5, np.int32)]))
+    values.assign(np.arange(10, dtype=np.int32))
+    wp.capture_launch(cap.graph)
+    wp.capture_launch(cap.graph)
+    assert a.numpy().tolist() == [2] * 4 and z.numpy().tolist() == [0] * 4 and dst.numpy().tolist() == [1, 2, 0, 0]
+    assert offsets.numpy().tolist() == [0] + np.cumsum(c)[:-1].tolist()
+    assert keys.numpy()[:5].tolist() == sorted(k.tolist())
+    assert values.numpy()[:5].tolist() == np.argsort(k, kind="stable").tolist()
+
+    n = wp.zeros(1, dtype=wp.int32, device=dev)
+    keep = wp.zeros(1, dtype=wp.int32, device=dev)
+    odd = wp.zeros(1, dtype=wp.int32, device=dev)
+    hits = wp.zeros(1, dtype=wp.int32, device=dev)
+
+    def body():
+        wp.launch(_count_down, 1, inputs=[n, keep, odd], device=dev)
+        wp.capture_if(odd, on_true=lambda: wp.launch(_add_one, 1, inputs=[hits], device=dev))
+
+    with wp.ScopedCapture(device=dev) as cap:
+        wp.capture_while(keep, body)
+    for start, want_hits in ((7, 3), (4, 3 + 2)):
+        n.assign([start])
+        keep.assign([1])
+        wp.capture_launch(cap.graph)
+        assert n.numpy()[0] == 0 and keep.numpy()[0] == 0 and hits.numpy()[0] == want_hits
