@@ -142,7 +142,12 @@ def _watch_parent(parent_pid: int):
 
 
 def _worker_main(conn, parent_pid: int):
-    """A process worker: batches in, results out, until told to stop or orphaned."""
+    """A process worker: batches in, results out, until told to stop or orphaned.
+
+    Its log records go nowhere (not to the terminal, where they would break through the
+    campaign's progress bar): what a world reports (stage caps, failures) comes back with
+    its result and is kept in the ledger and the campaign's log."""
+    logging.getLogger().addHandler(logging.NullHandler())
     threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
     while True:
         try:

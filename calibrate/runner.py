@@ -117,6 +117,8 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
                                     code_version=version, rig_status=res["rig_status"], warnings=res["warnings"])
                     if status == "failed":
                         log.warning("run %d (%s) failed: %s", res["run_id"], work.rig, (res["error"] or "").splitlines()[0:1])
+                    elif res["rig_status"] == "suspect":
+                        log.info("run %d (%s) suspect: %s", res["run_id"], work.rig, "; ".join(res["warnings"] or []))
                     if progress is not None:
                         progress.advance(status == "failed")
     finally:
