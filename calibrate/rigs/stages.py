@@ -25,7 +25,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from dem.diagnostics import kinetic_energy
+from dem.diagnostics import kinetic_energy_per_kg
 
 log = logging.getLogger(__name__)
 
@@ -302,11 +302,7 @@ class BatchDriver:
     def ke(self, world: int) -> float:
         """Kinetic energy per kg of the active bodies of ``world`` now (0 if none)."""
         if self._ke is None:
-            m, st = self.sim.model, self.sim.state
-            act = st.active()
-            mass = np.bincount(m.host["body_world"][act], weights=m.host["body_mass"][act], minlength=m.n_worlds)
-            e = kinetic_energy(m, st, per_world=True)
-            self._ke = np.divide(e, mass, out=np.zeros_like(e), where=mass > 0)
+            self._ke = kinetic_energy_per_kg(self.sim.model, self.sim.state)  # on the device, one read per wake
         return float(self._ke[world])
 
     def stage_ended(self, w: WorldRun, name: str):

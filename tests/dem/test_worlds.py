@@ -166,3 +166,34 @@ def test_removal_counted_per_world_against_its_domain(device):
     assert want == [3, 2, 0]
     world = sim.model.host["body_world"]
     assert [int(np.sum(~sim.state.active() & (world == k))) for k in range(3)] == want
+
+
+def test_kinetic_energy_per_kg_per_world_on_the_device(device):
+    """Spheres and clumps moving in three worlds (one with an inactive body, one empty of
+    active bodies) after a few hundred steps: the device sum equals the host's energies
+    divided by the active mass of each world."""
+    from dem.clump import sinter_template
+    from dem.diagnostics import kinetic_energy, kinetic_energy_per_kg
+
+    b = ModelBuilder()
+    g, s = _materials(b)
+    rng = np.random.default_rng(2)
+    worlds = [b.add_world() for _ in range(3)]
+    b.add_spheres(worlds[0], rng.uniform(-0.05, 0.05, (6, 3)) * (1, 1, 0) + (0, 0, 0.1) + np.arange(6)[:, None] * (0, 0, 0.03),
+                  np.full(6, 0.01), g, velocities=rng.normal(0, 1, (6, 3)), omegas=rng.normal(0, 20, (6, 3)))
+    off, rad = sinter_template()
+    t = b.add_template("sinter", off, rad)
+    b.add_clumps(worlds[1], t, [(0.0, 0.0, 0.1), (0.0, 0.0, 0.2)], [0.01, 0.012], g,
+                 velocities=[(1.5, 0.0, 0.0), (0.0, -2.0, 0.5)], omegas=[(0.0, 0.0, 30.0), (10.0, 0.0, 0.0)])
+    b.add_spheres(worlds[1], [(0.1, 0.1, 0.3)], [0.01], g, velocities=[(0, 0, -3.0)], active=False)
+    b.add_spheres(worlds[2], [(0.0, 0.0, 0.3)], [0.01], g, active=False)
+    sim = Simulation(*b.finalize(device))
+    sim.advance(300)
+    m, st = sim.model, sim.state
+    act = st.active()
+    mass = np.bincount(m.host["body_world"][act], weights=m.host["body_mass"][act], minlength=3)
+    expected = kinetic_energy(m, st, per_world=True)[:2] / mass[:2]
+    got = kinetic_energy_per_kg(m, st)
+    assert expected.min() > 1.0                                   # both worlds really move
+    np.testing.assert_allclose(got[:2], expected, rtol=1e-5 if device != "cpu" else 1e-12)
+    assert got[2] == 0.0
