@@ -10,7 +10,9 @@ Dark gaps between particles (shadows in a photo, the background seen between sph
 a screenshot) are **neither pellet nor sinter**: they are background, for the tile
 occupancy too. In a photo a gap is a pixel darker than :data:`GAP_FRACTION` of the
 local sinter luma (the mean luma of the sinter pixels around it), so the rule follows
-uneven lighting; a flat-coloured screenshot has no such pixels.
+uneven lighting; a flat-coloured screenshot has no such pixels. The blurred rim between
+a gap and a pellet passes through the sinter luma; its pixels go to the gap or the pellet,
+whichever they are closer to in luma, never to sinter (:func:`resolve_gap_rims`).
 """
 
 from __future__ import annotations
@@ -30,6 +32,9 @@ log = logging.getLogger(__name__)
 BACKGROUND, PELLET, SINTER = 0, 1, 2
 #: A material pixel darker than this fraction of the local sinter luma is a gap (background).
 GAP_FRACTION = 0.6
+#: Half width (px, at the working resolution) of the blurred rim between a gap and a pellet
+#: that is given to the gap or the pellet rather than to sinter (see :func:`resolve_gap_rims`).
+RIM_PX = 2
 
 
 def green_dominance(image):
@@ -263,5 +268,54 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     labels[material] = SINTER
     labels[pellet] = PELLET
     sinter = labels == SINTER
-    labels[dark_gaps(y, sinter, sigma_px=max(8.0, min(y.shape) / 16))] = BACKGROUND
+    gaps = dark_gaps(y, sinter, sigma_px=max(8.0, min(y.shape) / 16))
+    labels[gaps] = BACKGROUND
+    resolve_gap_rims(labels, y, gaps)
+    return labels
+
+
+
+def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
+    """Give the blurred rims between dark gaps and bright pellets to the gap or the pellet, never to sinter.
+
+    A blurred edge from a gap (near black) to a pellet (white) passes through the sinter
+    luma, so its middle pixels would be counted as sinter. A sinter-class pixel with both a
+    gap pixel and a pellet pixel within ``radius_px`` lies on such a rim: it is pellet
+    when it is brighter than the midpoint of the brightest and darkest luma within
+    ``radius_px``, background (gap) otherwise. Sinter away from gaps, and sinter next
+    to gaps but away from pellets, is left as it is. ``labels`` is changed in place and
+    returned.
+
+    Parameters
+    ----------
+    labels : ndarray of uint8, shape (H, W)
+        Labels with the gaps already set to :data:`BACKGROUND`.
+    y : ndarray of float32, shape (H, W)
+        Luma.
+    gaps : ndarray of bool, shape (H, W)
+        Dark gaps (see :func:`dark_gaps`).
+    radius_px : int
+        Half width of the rim, px; 0 leaves the labels as they are.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.segment import resolve_gap_rims
+    >>> y = np.array([[0.9, 0.9, 0.6, 0.3, 0.05, 0.05, 0.3, 0.3, 0.3, 0.3]], np.float32)
+    >>> labels = np.array([[1, 1, 1, 2, 0, 0, 2, 2, 2, 2]], np.uint8)
+    >>> resolve_gap_rims(labels, y, labels == 0, radius_px=2).tolist()
+    [[1, 1, 1, 0, 0, 0, 2, 2, 2, 2]]
+    """
+    if radius_px <= 0 or not gaps.any():
+        return labels
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    near_gap = cv2.dilate(gaps.astype(np.uint8), disc) > 0
+    near_pellet = cv2.dilate((labels == PELLET).astype(np.uint8), disc) > 0
+    rim = (labels == SINTER) & near_gap & near_pellet
+    if not rim.any():
+        return labels
+    y = np.asarray(y, np.float32)
+    mid = 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
+    labels[rim & (y > mid)] = PELLET
+    labels[rim & (y <= mid)] = BACKGROUND
     return labels

@@ -201,3 +201,31 @@ def test_photos_are_segmented_at_the_working_resolution():
     assert result.working_scale == pytest.approx(working_shape((1000, 1400))[1] / 1400)
     assert abs(result.aor_deg - 35.0) < 1.0
     assert result.edge_x.max() > 1300  # results in full-image pixels
+
+
+@pytest.mark.parametrize("scene, seed", [("board", 5), ("gradient", 1), ("green", 5)])
+def test_mixture_with_shadowed_gaps_rsd_within_0_01(scene, seed):
+    # blur 1 and JPEG 75 spread each gap's shadow over the pellets' rims; they were counted as sinter
+    sample = mixture_image(seed=seed)
+    photo = photo_like(sample, background=scene, objects=("crest", "toe"), blur=1.0, jpeg_quality=75, gaps=True,
+                       vignette=0.3 if seed >= 4 else 0.0, seed=seed + 40)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert result.status == "ok", result.reasons
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) < 0.01
+    assert abs(result.rsd_sinter - photo.truth["rsd_sinter"]) < 0.01
+    assert result.tiles_kept == photo.truth["tiles_kept"]
+
+
+def test_gap_rims_next_to_pellets_are_not_sinter():
+    from scipy import ndimage
+
+    from imaging import segment_image
+
+    sample = mixture_image(seed=5)
+    photo = photo_like(sample, background="green", blur=1.0, jpeg_quality=75, gaps=True, seed=45)
+    labels = segment_image(photo.image)
+    near_pellet = sample.gaps & ndimage.binary_dilation(photo.labels == 1, iterations=2)
+    assert near_pellet.sum() > 1000
+    assert np.mean(labels[near_pellet] == 2) < 0.35  # 0.75 when the rim was left to the luma threshold
+    pellet_rim = (photo.labels == 1) & ndimage.binary_dilation(sample.gaps)
+    assert np.mean(labels[pellet_rim] == 2) < 0.2  # 0.33 before
