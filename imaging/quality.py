@@ -43,6 +43,11 @@ ROUGHNESS_WINDOW = 41
 MAX_ROUGHNESS_PX = 5.0
 #: End thirds of a ledge's band whose slopes differ in sign by more than this (deg) each.
 SIGN_CHANGE_DEG = 3.0
+#: A heap cannot stand above its flanks' lines: largest share of its edge columns that may
+#: rise above the lower of the two fitted lines by more than max(3 px, 3 x the fits'
+#: scatter, one particle diameter when given) (an object standing on the apex, taken for
+#: material).
+MAX_ABOVE_ROOF_SHARE = 0.02
 
 
 def material_reasons(material):
@@ -111,6 +116,21 @@ def _sign_change(fit, edge_x, edge_y):
     return []
 
 
+def _above_roof(result, edge_x, edge_y, grain_px):
+    """A heap's edge columns that rise above the roof of its two fitted flank lines."""
+    left, right = result.fits
+    roof = np.maximum(left.intercept + left.slope * edge_x, right.intercept + right.slope * edge_x)
+    tolerance = max(MAX_RESIDUAL[0], 3 * max(left.residual_px, right.residual_px), grain_px or 0.0)
+    above = edge_y < roof - tolerance
+    share = float(np.mean(above)) if edge_y.size else 0.0
+    if share > MAX_ABOVE_ROOF_SHARE:
+        height = float(np.max(roof[above] - edge_y[above]))
+        return [f"the top edge rises above the two flanks' lines in {100 * share:.0f}% of its columns (up to "
+                f"{height:.0f} px; allowed {100 * MAX_ABOVE_ROOF_SHARE:.0f}% beyond {tolerance:.1f} px): a heap "
+                "cannot stand above its flanks (an object on or behind the apex taken for material?)"]
+    return []
+
+
 def aor_reasons(result, material, *, grain_px=None):
     """Reasons (list of str) why an angle of repose cannot be trusted; empty when it can.
 
@@ -150,6 +170,7 @@ def aor_reasons(result, material, *, grain_px=None):
     if result.kind == "ledge":
         reasons += _sign_change(result.fits[0], x, y)
     else:
+        reasons += _above_roof(result, x, y, grain_px)
         lo, hi = sorted((result.aor_left_deg, result.aor_right_deg))
         if hi > MAX_FLANK_RATIO * lo:
             reasons.append(f"the heap's flanks disagree wildly ({result.aor_left_deg:.1f} and "

@@ -325,7 +325,8 @@ def _surface_of(labels):
 
 def _objects(scene, labels, places, rng, clearance=10):
     """Draw a label (paper with lines of print), a strip of tape and a dark tool above the
-    material at each place, at least ``clearance`` px clear of its surface."""
+    material at each place, at least ``clearance`` px clear of its surface; with ``clearance``
+    0 or less the object reaches down to (behind) the surface, so that the material touches it."""
     height, width = labels.shape
     top = _surface_of(labels)
     columns = np.flatnonzero(top < height)
@@ -338,7 +339,7 @@ def _objects(scene, labels, places, rng, clearance=10):
             raise ValueError(f"unknown object place {place!r}; allowed: {', '.join(OBJECT_PLACES)}")
         w = int(0.14 * width)
         x0 = int(np.clip(at[place] - w // 2, 2, width - w - 2))
-        bottom = int(top[x0 : x0 + w].min()) - clearance
+        bottom = min(height, int(top[x0 : x0 + w].min()) - clearance)
         h = min(int(0.12 * height), bottom - 4)
         if h < 8:
             continue
@@ -358,7 +359,7 @@ def _objects(scene, labels, places, rng, clearance=10):
 
 
 def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=1.0, jpeg_quality=80, seed=0,
-               scene_seed=None, objects=(), vignette=0.0, side_light=0.0, gaps=False):
+               scene_seed=None, objects=(), object_clearance=10, vignette=0.0, side_light=0.0, gaps=False):
     """Turn a generated sample into a photo, with its background plate.
 
     Parameters
@@ -384,6 +385,11 @@ def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=
     objects : sequence of {"crest", "beside", "toe"}
         Background objects (a printed label, tape, a tool, in turn) above the material
         at these places (see :data:`OBJECT_PLACES`), clear of its surface.
+    object_clearance : int
+        Gap (px) between each object's bottom and the highest point of the material's
+        surface under it; 0 puts the object on the surface (the material touches it, no
+        background between them), a negative value lets it reach that far down behind
+        the material (which hides that part), so it touches a slope along its width.
     vignette : float
         Vignetting: brightness falls by this fraction at the image corners.
     side_light : float
@@ -408,7 +414,7 @@ def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=
     scene_rng = np.random.default_rng(seed if scene_seed is None else scene_seed)
     scene = _clutter(shape, scene_rng) if background == "clutter" else _smooth_scene(background, shape)
     if objects:
-        scene = _objects(scene, sample.labels, tuple(objects), scene_rng)
+        scene = _objects(scene, sample.labels, tuple(objects), scene_rng, clearance=int(object_clearance))
     colours = np.array([(0, 0, 0), PELLET_RGB, SINTER_RGB], np.float32) / 255.0
     shade = np.ones(shape, np.float32) if sample.shade is None else sample.shade
     labels = sample.labels.copy()
@@ -442,6 +448,7 @@ def photo_like(sample, *, background="clutter", lighting=0.25, noise=0.02, blur=
     truth["photo"] = {"background": background, "lighting": lighting, "noise": noise, "blur": blur,
                       "jpeg_quality": jpeg_quality, "seed": int(seed),
                       "scene_seed": int(seed if scene_seed is None else scene_seed), "objects": list(objects),
+                      "object_clearance": int(object_clearance),
                       "vignette": vignette, "side_light": side_light, "gaps": bool(gaps)}
     return replace(sample, image=shoot(photo), plate=shoot(scene), labels=labels, truth=truth)
 

@@ -229,3 +229,52 @@ def test_gap_rims_next_to_pellets_are_not_sinter():
     assert np.mean(labels[near_pellet] == 2) < 0.35  # 0.75 when the rim was left to the luma threshold
     pellet_rim = (photo.labels == 1) & ndimage.binary_dilation(sample.gaps)
     assert np.mean(labels[pellet_rim] == 2) < 0.2  # 0.33 before
+
+
+def test_ledge_with_a_label_standing_on_the_crest_is_ok_within_1_degree():
+    # no background between the label and the material: the colour cut cannot take it off
+    sample = slope_image(angle_deg=27.0, descends="right", material="pellet", seed=3)
+    photo = photo_like(sample, background="board", objects=("crest",), object_clearance=0, jpeg_quality=75, gaps=True,
+                       seed=103)
+    result = measure_aor(photo.image)
+    assert abs(result.aor_deg - 27.0) < 1.0
+    assert result.status == "ok", result.reasons
+
+
+def test_heap_with_a_label_behind_its_apex_is_suspect():
+    # the label's top was taken for the apex: right flank off by 1.7 deg, and "ok" before the roof gate
+    sample = heap_image(left_deg=24.0, right_deg=38.5, apex_x=336, material="mixture", seed=51)
+    photo = photo_like(sample, background="wall", objects=("crest", "beside"), object_clearance=-30, gaps=True,
+                       jpeg_quality=75, vignette=0.3, seed=301)
+    result = measure_aor(photo.image, kind="heap")
+    assert abs(result.aor_right_deg - 38.5) > 1.5
+    assert result.status == "suspect"
+    assert any("above the two flanks' lines" in r for r in result.reasons)
+
+
+# (kind, angle or flanks, descends / apex x, material, scene, objects, clearance, seed)
+TOUCHING = [
+    ("ledge", (47.3,), "right", "pellet", "wall", ("toe", "beside", "crest"), 0, 8),
+    ("ledge", (51.3,), "left", "mixture", "gradient", ("beside",), -15, 9),
+    ("ledge", (19.3,), "left", "mixture", "clutter", ("crest", "beside"), -15, 1),
+    ("heap", (34.0, 31.0), 432, "pellet", "board", ("crest", "beside"), 0, 56),
+    ("heap", (22.0, 40.0), 320, "pellet", "gradient", ("crest",), -15, 50),
+]
+
+
+@pytest.mark.parametrize("kind, truth, where, material, scene, objects, clearance, seed", TOUCHING)
+def test_object_touching_the_material_is_within_target_or_suspect(kind, truth, where, material, scene, objects,
+                                                                  clearance, seed):
+    if kind == "ledge":
+        sample = slope_image(angle_deg=truth[0], descends=where, material=material, seed=seed)
+    else:
+        sample = heap_image(left_deg=truth[0], right_deg=truth[1], apex_x=where, material=material, seed=seed)
+    photo = photo_like(sample, background=scene, objects=objects, object_clearance=clearance, gaps=True,
+                       jpeg_quality=75, seed=200 + seed)
+    try:
+        result = measure_aor(photo.image, kind=kind)
+    except ImagingError:
+        return  # refused is allowed
+    measured = (result.aor_deg,) if kind == "ledge" else (result.aor_left_deg, result.aor_right_deg)
+    error = max(abs(m - t) for m, t in zip(measured, truth))
+    assert result.status != "ok" or error < (1.0 if kind == "ledge" else 1.5), (error, result.reasons)

@@ -1,0 +1,145 @@
+"""The accuracy table of docs/imaging.md: photos without plate, generated with exact truth.
+
+Run from the repository root (about 3 minutes on one core)::
+
+    python -m tests.imaging.photo_accuracy            # the markdown table
+    python -m tests.imaging.photo_accuracy --rows     # and one line per image
+
+Every image is measured with the defaults (``background="auto"``, no plate, no ROI), as a
+new user would. Error = |measured - truth| (heaps: the worse flank; RSD: the worse of
+pellet and sinter). "wrong ok" counts rows whose status is ok and whose error exceeds the
+target (ledge 1.0 deg, heap flanks 1.5 deg, RSD 0.01): it must be 0. Not collected by
+pytest (the tests in test_real_photos.py check single cases of each kind).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import time
+from collections import Counter, defaultdict
+
+import numpy as np
+
+from imaging import measure_aor, measure_rsd
+from imaging.errors import ImagingError
+from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
+
+TARGET = {"ledge": 1.0, "heap": 1.5, "rsd": 0.01}
+SCENES = ("board", "wall", "gradient", "clutter")
+MATERIALS = ("pellet", "mixture", "sinter")
+NAMES = {"board": "grey board", "wall": "off-white wall", "gradient": "gradient wall", "clutter": "clutter",
+         "green": "green screen (`key`)"}
+#: Objects above the material, clear of it by 10 px (the generator's default).
+OBJECTS = [("crest",), ("beside",), ("toe",), ("crest", "toe"), ("beside", "toe"), ("crest", "beside", "toe")]
+#: Objects touching the material: the first one named stands on the crest or apex (or on
+#: the upper slope for "beside"), with no background between; clearance 0 or -15 px
+#: (reaching behind the material, so it touches along its width).
+TOUCHING = [("crest",), ("crest", "beside"), ("beside", "crest"), ("toe", "beside", "crest"), ("beside",),
+            ("crest", "toe")]
+
+
+def _photo(sample, scene, i, seed, **extra):
+    return photo_like(sample, background=scene, objects=extra.pop("objects", OBJECTS[i % len(OBJECTS)]),
+                      vignette=0.3 * (i % 2), side_light=0.3 if i % 4 in (2, 3) else 0.0,
+                      jpeg_quality=(60, 75, 90)[i % 3], gaps=True, blur=1.0, noise=0.02, seed=seed, **extra)
+
+
+def ledge_cases(scene, material, touching=False):
+    for i in range(12):
+        angle = 15.0 + 40.0 * i / 11
+        mat = ("pellet", "mixture")[i % 2] if touching else material
+        sample = slope_image(angle_deg=angle, descends=("right", "left")[(i // 2) % 2], material=mat,
+                             seed=i + 20 * MATERIALS.index(mat) + (50 if touching else 0))
+        extra = {"objects": TOUCHING[i % len(TOUCHING)], "object_clearance": (0, -15)[(i // 6) % 2]} if touching else {}
+        yield (sample.truth["aor_deg"],), _photo(sample, scene, i, 100 + i, **extra)
+
+
+def heap_cases(scene, touching=False):
+    for i in range(12):
+        left, right = 22.0 + 18.0 * i / 11, 40.0 - 18.0 * ((5 * i) % 12) / 11
+        sample = heap_image(left_deg=left, right_deg=right, apex_x=320 + 160 * i / 11,
+                            material=("pellet", "mixture")[i % 2], seed=60 + i + (50 if touching else 0))
+        extra = {"objects": TOUCHING[i % len(TOUCHING)], "object_clearance": (0, -15)[(i // 6) % 2]} if touching else {}
+        yield (left, right), _photo(sample, scene, i, 300 + i, **extra)
+
+
+def rsd_cases(scene):
+    """Seeds 0-5: odd seeds with shadowed gaps (blur 1, JPEG 75), even without (blur 0.7, JPEG 90);
+    seeds 4-5 vignetting 0.3; a label and a tool above crest and toe."""
+    for seed in range(6):
+        gaps = seed % 2 == 1
+        sample = mixture_image(seed=seed)
+        photo = photo_like(sample, background=scene, objects=("crest", "toe"), blur=1.0 if gaps else 0.7,
+                           jpeg_quality=75 if gaps else 90, gaps=gaps, vignette=0.3 if seed >= 4 else 0.0,
+                           seed=seed + 40)
+        yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
+
+
+
+def measure(kind, truth, photo):
+    """(error, status, code, seconds) of one image; code is the error class for a refusal."""
+    start = time.perf_counter()
+    try:
+        if kind == "ledge":
+            res = measure_aor(photo.image)
+            error = abs(res.aor_deg - truth[0])
+        elif kind == "heap":
+            res = measure_aor(photo.image, kind="heap")
+            error = max(abs(res.aor_left_deg - truth[0]), abs(res.aor_right_deg - truth[1]))
+        else:
+            res = measure_rsd(photo.image, mm_per_px=1.0)
+            error = max(abs(res.rsd_pellet - truth[0]), abs(res.rsd_sinter - truth[1]))
+    except ImagingError as exc:
+        return math.nan, "refused", exc.status, time.perf_counter() - start
+    return error, res.status, "; ".join(res.reasons), time.perf_counter() - start
+
+
+def rows():
+    """(row name, kind, cases) for every row of the table."""
+    out = []
+    for scene in SCENES:
+        name = NAMES[scene]
+        for material in MATERIALS:
+            out.append((f"ledge, {material}, {name}", "ledge", lambda s=scene, m=material: ledge_cases(s, m)))
+        out.append((f"heap flanks, {name}", "heap", lambda s=scene: heap_cases(s)))
+        out.append((f"ledge, object touching, {name}", "ledge", lambda s=scene: ledge_cases(s, None, touching=True)))
+        out.append((f"heap, object touching, {name}", "heap", lambda s=scene: heap_cases(s, touching=True)))
+        out.append((f"RSD, {name}", "rsd", lambda s=scene: rsd_cases(s)))
+    out.append((f"RSD, {NAMES['green']}", "rsd", lambda: rsd_cases("green")))
+    return out
+
+
+def _fmt(kind, value):
+    if not np.isfinite(value):
+        return "–"
+    return f"{value:.4f}" if kind == "rsd" else f"{value:.2f}°"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--rows", action="store_true", help="print one line per image too")
+    parser.add_argument("--only", default="", help="only rows whose name contains this")
+    args = parser.parse_args(argv)
+    print("| kind | n | ok | max error, ok | rms, ok | wrong ok | suspect (max error) | refused | max s |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    for name, kind, cases in rows():
+        if args.only not in name:
+            continue
+        results = [measure(kind, truth, photo) for truth, photo in cases()]
+        ok = np.array([e for e, s, _, _ in results if s == "ok"])
+        suspect = np.array([e for e, s, _, _ in results if s == "suspect"])
+        refused = Counter(c for _, s, c, _ in results if s == "refused")
+        wrong = int(np.sum(ok > TARGET[kind]))
+        seconds = max(t for *_, t in results)
+        print(f"| {name} | {len(results)} | {ok.size} | {_fmt(kind, ok.max() if ok.size else math.nan)} | "
+              f"{_fmt(kind, math.sqrt(np.mean(ok**2)) if ok.size else math.nan)} | {wrong} | "
+              f"{suspect.size}{f' ({_fmt(kind, suspect.max())})' if suspect.size else ''} | "
+              f"{', '.join(f'{n} {c}' for c, n in sorted(refused.items())) or 0} | {seconds:.1f} |", flush=True)
+        if args.rows:
+            for i, (e, s, why, t) in enumerate(results):
+                print(f"    {i:2d} {_fmt(kind, e):>8s} {s:8s} {t:4.1f}s {why[:150]}")
+
+
+if __name__ == "__main__":
+    main()
