@@ -69,6 +69,8 @@ class AorResult:
     ``roi``, ``mm_per_px``, ``background`` (the mode asked for), ``background_method``
     (what it resolved to), ``working_scale`` (see :mod:`imaging.resolution`) and
     ``outline``, the material mask's outline as (N, 2) arrays of (x, y) full-image pixels.
+    ``dropped_columns`` counts the edge columns left out of a heap's fit because they rose
+    above its flanks' lines (an object on or behind the apex; see :func:`imaging.measure_aor`).
     """
 
     kind: str
@@ -90,6 +92,7 @@ class AorResult:
     working_scale: float = 1.0
     outline: tuple = field(default=(), repr=False)
     grain_mm: float | None = None
+    dropped_columns: int = 0
 
     def shifted(self, dx, dy):
         """The result in a frame moved by (-dx, -dy), e.g. from ROI to full-image pixels."""
@@ -325,6 +328,15 @@ def angle_of_repose(mask, *, kind="ledge", band=DEFAULT_BAND, min_points=10):
             kind=kind, aor_deg=fit.angle_deg, aor_left_deg=math.nan, aor_right_deg=math.nan,
             residual_px=fit.residual_px, band=band, fits=(fit,), edge_x=x, edge_y=y,
         )
+    return heap_from_edge(x, y, band=band, min_points=min_points)
+
+
+def heap_from_edge(x, y, *, band=DEFAULT_BAND, min_points=10):
+    """A heap's :class:`AorResult` from its top edge points ``x``, ``y`` (pixels), as
+    :func:`angle_of_repose` fits it: the apex, then each flank within the band."""
+    band = _check_band(band)
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
     if x.size < 2 * min_points:
         raise NoEdgeError(f"only {x.size} edge columns; a heap needs at least {2 * min_points}")
     apex, crest = find_apex(x, y)
@@ -340,7 +352,7 @@ def angle_of_repose(mask, *, kind="ledge", band=DEFAULT_BAND, min_points=10):
         / (left.n_inliers + right.n_inliers)
     )
     return AorResult(
-        kind=kind, aor_deg=0.5 * (left.angle_deg + right.angle_deg),
+        kind="heap", aor_deg=0.5 * (left.angle_deg + right.angle_deg),
         aor_left_deg=left.angle_deg, aor_right_deg=right.angle_deg, residual_px=residual,
         band=band, fits=(left, right), edge_x=x, edge_y=y, apex_x=apex,
     )

@@ -16,10 +16,11 @@ import cv2
 import numpy as np
 
 from imaging.background import GREEN, METHODS, choose_method, replace_background
-from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose
-from imaging.errors import NoMaterialError, NoMixtureError
+from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
+from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, mixing_indices
-from imaging.quality import aor_reasons, is_grayscale, material_reasons, outline_reasons
+from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, is_grayscale, material_reasons,
+                             outline_contrast, outline_reasons)
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
@@ -114,6 +115,54 @@ def _status(reasons):
     return ("suspect" if reasons else "ok"), tuple(reasons)
 
 
+#: Columns on each side of those standing above a heap's flanks that are left out with them.
+ROOF_MARGIN_COLUMNS = 3
+#: The heap refitted without them must agree with the first fit within this (deg) per flank.
+ROOF_AGREEMENT_DEG = 0.5
+#: ... and, with ``texture``, the outline contrast must reach this: generated off-white walls
+#: give 0.15-0.21 (their flanks are less certain: refits there came out 2 deg off), grey
+#: boards and a gradient wall 0.38 and more.
+ROOF_REFIT_MIN_CONTRAST = 0.3
+
+
+def _outline_trusted(seg):
+    """False when the outline came from texture alone along pellets near the background's
+    colour: outline contrast (:func:`imaging.quality.outline_contrast`) below
+    :data:`ROOF_REFIT_MIN_CONTRAST`."""
+    if seg.method != "texture":
+        return True
+    labels = segment_mixture(seg.green, material=seg.material)
+    return outline_contrast(seg.work, labels) >= ROOF_REFIT_MIN_CONTRAST
+
+
+def _without_columns_above_roof(result, material, band, grain_px):
+    """A heap refitted without the edge columns that rise above its flanks' lines, when that
+    changes nothing that matters.
+
+    A heap cannot stand above the lines of its flanks; columns that do are an object on or
+    behind the apex taken for material (no background between them). They and
+    :data:`ROOF_MARGIN_COLUMNS` on each side are left out and the heap fitted again. The
+    refit replaces the first fit only when it passes every quality gate (its own columns
+    against its own lines) and both flanks agree with the first fit within
+    :data:`ROOF_AGREEMENT_DEG`: the object then did not bend the fit. Otherwise the first
+    fit is kept, and its gates make it suspect. Not tried where the outline is not trusted
+    (:func:`_outline_trusted`): there the flanks themselves are less certain.
+    """
+    above = above_roof(result, grain_px=grain_px)
+    if np.mean(above) <= MAX_ABOVE_ROOF_SHARE:
+        return result
+    drop = np.convolve(above, np.ones(2 * ROOF_MARGIN_COLUMNS + 1), mode="same") > 0
+    try:
+        refit = heap_from_edge(result.edge_x[~drop], result.edge_y[~drop], band=band)
+    except NoEdgeError:
+        return result
+    agree = max(abs(refit.aor_left_deg - result.aor_left_deg),
+                abs(refit.aor_right_deg - result.aor_right_deg)) <= ROOF_AGREEMENT_DEG
+    if not agree or aor_reasons(refit, material, grain_px=grain_px):
+        return result
+    return replace(refit, dropped_columns=int(np.count_nonzero(drop)))
+
+
 def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background="auto", plate=None,
                 key_colour=GREEN, tolerance=None, threshold=None, min_size=64, mm_per_px=None, grain_mm=None):
     """Angle of repose of one image.
@@ -171,6 +220,8 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     material = seg.full(seg.material)
     result: AorResult = angle_of_repose(material, kind=kind, band=band)
     grain_px = None if grain_mm is None else float(grain_mm) / scale
+    if kind == "heap" and _outline_trusted(seg):
+        result = _without_columns_above_roof(result, material, band, grain_px)
     status, reasons = _status(aor_reasons(result, material, grain_px=grain_px))
     result = replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, background=background,
                      background_method=seg.method, working_scale=seg.scale, outline=seg.outline(),

@@ -116,18 +116,45 @@ def _sign_change(fit, edge_x, edge_y):
     return []
 
 
-def _above_roof(result, edge_x, edge_y, grain_px):
-    """A heap's edge columns that rise above the roof of its two fitted flank lines."""
+def above_roof(result, *, grain_px=None):
+    """Edge points of a heap (bool per point of ``result.edge_x``) that rise above the roof
+    of its two fitted flank lines (the lower of the two) by more than max(3 px, 3 x the
+    fits' scatter, ``grain_px``).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging import angle_of_repose
+    >>> from imaging.quality import above_roof
+    >>> yy, xx = np.mgrid[:200, :300] + 0.5
+    >>> heap = yy > 60 + np.abs(xx - 150) * np.tan(np.radians(30))
+    >>> int(above_roof(angle_of_repose(heap, kind="heap")).sum())
+    0
+    >>> heap[30:, 140:170] = True  # a tool standing on the apex, taken for material
+    >>> int(above_roof(angle_of_repose(heap, kind="heap")).sum())
+    30
+    """
     left, right = result.fits
-    roof = np.maximum(left.intercept + left.slope * edge_x, right.intercept + right.slope * edge_x)
-    tolerance = max(MAX_RESIDUAL[0], 3 * max(left.residual_px, right.residual_px), grain_px or 0.0)
-    above = edge_y < roof - tolerance
-    share = float(np.mean(above)) if edge_y.size else 0.0
+    x, y = np.asarray(result.edge_x, float), np.asarray(result.edge_y, float)
+    roof = np.maximum(left.intercept + left.slope * x, right.intercept + right.slope * x)
+    return y < roof - _roof_tolerance(result, grain_px)
+
+
+def _roof_tolerance(result, grain_px):
+    return max(MAX_RESIDUAL[0], 3 * max(f.residual_px for f in result.fits), grain_px or 0.0)
+
+
+def _above_roof(result, grain_px):
+    above = above_roof(result, grain_px=grain_px)
+    share = float(np.mean(above)) if above.size else 0.0
     if share > MAX_ABOVE_ROOF_SHARE:
-        height = float(np.max(roof[above] - edge_y[above]))
+        left, right = result.fits
+        x, y = result.edge_x[above], result.edge_y[above]
+        height = float(np.max(np.maximum(left.intercept + left.slope * x, right.intercept + right.slope * x) - y))
         return [f"the top edge rises above the two flanks' lines in {100 * share:.0f}% of its columns (up to "
-                f"{height:.0f} px; allowed {100 * MAX_ABOVE_ROOF_SHARE:.0f}% beyond {tolerance:.1f} px): a heap "
-                "cannot stand above its flanks (an object on or behind the apex taken for material?)"]
+                f"{height:.0f} px; allowed {100 * MAX_ABOVE_ROOF_SHARE:.0f}% beyond "
+                f"{_roof_tolerance(result, grain_px):.1f} px): a heap cannot stand above its flanks (an object on "
+                "or behind the apex taken for material?)"]
     return []
 
 
@@ -170,7 +197,7 @@ def aor_reasons(result, material, *, grain_px=None):
     if result.kind == "ledge":
         reasons += _sign_change(result.fits[0], x, y)
     else:
-        reasons += _above_roof(result, x, y, grain_px)
+        reasons += _above_roof(result, grain_px)
         lo, hi = sorted((result.aor_left_deg, result.aor_right_deg))
         if hi > MAX_FLANK_RATIO * lo:
             reasons.append(f"the heap's flanks disagree wildly ({result.aor_left_deg:.1f} and "

@@ -278,3 +278,14 @@ def test_object_touching_the_material_is_within_target_or_suspect(kind, truth, w
     measured = (result.aor_deg,) if kind == "ledge" else (result.aor_left_deg, result.aor_right_deg)
     error = max(abs(m - t) for m, t in zip(measured, truth))
     assert result.status != "ok" or error < (1.0 if kind == "ledge" else 1.5), (error, result.reasons)
+
+
+def test_heap_with_a_label_standing_on_its_apex_is_refitted_without_it():
+    sample = heap_image(left_deg=34.0, right_deg=31.0, apex_x=432, material="pellet", seed=56)
+    photo = photo_like(sample, background="board", objects=("crest", "beside"), object_clearance=0, gaps=True,
+                       jpeg_quality=75, seed=256)
+    result = measure_aor(photo.image, kind="heap")
+    assert result.status == "ok", result.reasons
+    assert result.dropped_columns > 50  # the label's columns, left out of the fit
+    assert abs(result.aor_left_deg - 34.0) < 1.5
+    assert abs(result.aor_right_deg - 31.0) < 1.5
