@@ -135,7 +135,7 @@ def _outline_trusted(seg):
     return outline_contrast(seg.work, labels) >= ROOF_REFIT_MIN_CONTRAST
 
 
-def _without_columns_above_roof(result, material, band, grain_px):
+def _without_columns_above_roof(result, material, band, grain_px, *, trusted):
     """A heap refitted without the edge columns that rise above its flanks' lines, when that
     changes nothing that matters.
 
@@ -146,10 +146,10 @@ def _without_columns_above_roof(result, material, band, grain_px):
     against its own lines) and both flanks agree with the first fit within
     :data:`ROOF_AGREEMENT_DEG`: the object then did not bend the fit. Otherwise the first
     fit is kept, and its gates make it suspect. Not tried where the outline is not trusted
-    (:func:`_outline_trusted`): there the flanks themselves are less certain.
+    (``trusted()`` false, see :func:`_outline_trusted`): there the flanks themselves are less certain.
     """
     above = above_roof(result, grain_px=grain_px)
-    if np.mean(above) <= MAX_ABOVE_ROOF_SHARE:
+    if np.mean(above) <= MAX_ABOVE_ROOF_SHARE or not trusted():
         return result
     drop = np.convolve(above, np.ones(2 * ROOF_MARGIN_COLUMNS + 1), mode="same") > 0
     try:
@@ -220,8 +220,8 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     material = seg.full(seg.material)
     result: AorResult = angle_of_repose(material, kind=kind, band=band)
     grain_px = None if grain_mm is None else float(grain_mm) / scale
-    if kind == "heap" and _outline_trusted(seg):
-        result = _without_columns_above_roof(result, material, band, grain_px)
+    if kind == "heap":
+        result = _without_columns_above_roof(result, material, band, grain_px, trusted=lambda: _outline_trusted(seg))
     status, reasons = _status(aor_reasons(result, material, grain_px=grain_px))
     result = replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, background=background,
                      background_method=seg.method, working_scale=seg.scale, outline=seg.outline(),
