@@ -4,6 +4,8 @@ Run from the repository root (about 3 minutes on one core)::
 
     python -m tests.imaging.photo_accuracy            # the markdown table
     python -m tests.imaging.photo_accuracy --rows     # and one line per image
+    python -m tests.imaging.photo_accuracy --sweep    # objects touching the material, 640 images
+    python -m tests.imaging.photo_accuracy --gaps     # RSD with shadowed gaps, screen and plate
 
 Every image is measured with the defaults (``background="auto"``, no plate, no ROI), as a
 new user would. Error = |measured - truth| (heaps: the worse flank; RSD: the worse of
@@ -25,6 +27,8 @@ from imaging import measure_aor, measure_rsd
 from imaging.errors import ImagingError
 from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
 
+#: With ``--gaps`` the clutter scene is measured with its plate (the table's rows never are).
+GAP_PLATES = False
 TARGET = {"ledge": 1.0, "heap": 1.5, "rsd": 0.01}
 SCENES = ("board", "wall", "gradient", "clutter")
 MATERIALS = ("pellet", "mixture", "sinter")
@@ -64,6 +68,42 @@ def heap_cases(scene, touching=False):
         yield (left, right), _photo(sample, scene, i, 300 + i, **extra)
 
 
+#: The wider sweep of objects touching the material (``--sweep``): per case one of these
+#: object sets, clearances 0, -5, -15 and -30 px.
+SWEEP_OBJECTS = [("crest",), ("crest", "beside"), ("beside", "crest"), ("toe", "beside", "crest"), ("beside",)]
+SWEEP_CLEARANCES = (0, -5, -15, -30)
+
+
+def sweep_cases(scene, kind):
+    """Ledges (10 per clearance: 15.3-51.3 deg, pellet or mixture) or heaps (10 per clearance
+    and seed set, 3 seed sets: flanks 22-40 deg, apex 320-464 px) with objects touching."""
+    for clearance in SWEEP_CLEARANCES:
+        for offset in ((0,) if kind == "ledge" else (0, 1000, 2000)):
+            for i in range(10):
+                objects, material = SWEEP_OBJECTS[i % len(SWEEP_OBJECTS)], ("pellet", "mixture")[i % 2]
+                look = dict(background=scene, objects=objects, object_clearance=clearance, gaps=True,
+                            jpeg_quality=(60, 75, 90)[i % 3], vignette=0.3 * (i % 2))
+                if kind == "ledge":
+                    angle = 15.3 + 4 * i
+                    sample = slope_image(angle_deg=angle, descends=("right", "left")[(i // 2) % 2], material=material,
+                                         seed=i)
+                    yield (angle,), photo_like(sample, seed=200 + i, **look)
+                else:
+                    left, right = 22.0 + 2 * i, 40.0 - 1.5 * i
+                    sample = heap_image(left_deg=left, right_deg=right, apex_x=320 + 16 * i, material=material,
+                                        seed=50 + i + offset)
+                    yield (left, right), photo_like(sample, seed=300 + i + offset, **look)
+
+
+def gap_cases(scene, blur, quality):
+    """``--gaps``: mixtures seeds 0-11 with shadowed gaps, photo seed = seed + 40, no objects;
+    the clutter scene is measured with its plate."""
+    for seed in range(12):
+        photo = photo_like(mixture_image(seed=seed), background=scene, seed=seed + 40, blur=blur,
+                           jpeg_quality=quality, gaps=True)
+        yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
+
+
 def rsd_cases(scene):
     """Seeds 0-5: odd seeds with shadowed gaps (blur 1, JPEG 75), even without (blur 0.7, JPEG 90);
     seeds 4-5 vignetting 0.3; a label and a tool above crest and toe."""
@@ -88,7 +128,8 @@ def measure(kind, truth, photo):
             res = measure_aor(photo.image, kind="heap")
             error = max(abs(res.aor_left_deg - truth[0]), abs(res.aor_right_deg - truth[1]))
         else:
-            res = measure_rsd(photo.image, mm_per_px=1.0)
+            plate = photo.plate if photo.truth["photo"]["background"] == "clutter" and GAP_PLATES else None
+            res = measure_rsd(photo.image, mm_per_px=1.0, plate=plate)
             error = max(abs(res.rsd_pellet - truth[0]), abs(res.rsd_sinter - truth[1]))
     except ImagingError as exc:
         return math.nan, "refused", exc.status, time.perf_counter() - start
@@ -110,6 +151,20 @@ def rows():
     return out
 
 
+def gap_rows():
+    """Rows of ``--gaps``: RSD with shadowed gaps, green screen and clutter with plate."""
+    return [(f"RSD, shadowed gaps (blur {blur:g}, JPEG {quality}), "
+             f"{'green screen' if scene == 'green' else 'clutter + plate'}", "rsd",
+             lambda s=scene, b=blur, q=quality: gap_cases(s, b, q))
+            for blur, quality in ((1.0, 75), (1.5, 60)) for scene in ("green", "clutter")]
+
+
+def sweep_rows():
+    """Rows of ``--sweep``: objects touching the material, wider than the table's rows."""
+    return [(f"sweep: {kind}, object touching, {NAMES[scene]}", kind, lambda s=scene, k=kind: sweep_cases(s, k))
+            for kind in ("ledge", "heap") for scene in SCENES]
+
+
 def _fmt(kind, value):
     if not np.isfinite(value):
         return "–"
@@ -120,10 +175,16 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rows", action="store_true", help="print one line per image too")
     parser.add_argument("--only", default="", help="only rows whose name contains this")
+    parser.add_argument("--gaps", action="store_true",
+                        help="RSD with shadowed gaps instead, green screen and clutter with plate (48 images)")
+    parser.add_argument("--sweep", action="store_true",
+                        help="the wider sweep of objects touching the material instead (160 ledges, 480 heaps)")
     args = parser.parse_args(argv)
     print("| kind | n | ok | max error, ok | rms, ok | wrong ok | suspect (max error) | refused | max s |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, kind, cases in rows():
+    global GAP_PLATES
+    GAP_PLATES = args.gaps
+    for name, kind, cases in (sweep_rows() if args.sweep else gap_rows() if args.gaps else rows()):
         if args.only not in name:
             continue
         results = [measure(kind, truth, photo) for truth, photo in cases()]
