@@ -289,3 +289,21 @@ def test_heap_with_a_label_standing_on_its_apex_is_refitted_without_it():
     assert result.dropped_columns > 50  # the label's columns, left out of the fit
     assert abs(result.aor_left_deg - 34.0) < 1.5
     assert abs(result.aor_right_deg - 31.0) < 1.5
+
+
+def test_a_24_megapixel_photo_is_measured_in_under_10_seconds():
+    import time
+
+    import cv2
+
+    sample = slope_image(angle_deg=33.0, shape=(400, 600), material="mixture", seed=1)
+    photo = photo_like(sample, background="board", objects=("crest", "toe"), gaps=True, jpeg_quality=75, seed=2)
+    big = cv2.resize(photo.image, (6000, 4000), interpolation=cv2.INTER_LINEAR)  # 24 MP
+    start = time.perf_counter()
+    result = measure_aor(big)
+    assert time.perf_counter() - start < 10.0
+    assert abs(result.aor_deg - 33.0) < 1.0 and result.status == "ok", result.reasons
+    start = time.perf_counter()
+    with pytest.raises(NoMaterialError):
+        measure_aor(np.full((4000, 6000, 3), 255, np.uint8))
+    assert time.perf_counter() - start < 10.0
