@@ -6,6 +6,7 @@ Run from the repository root (about 3 minutes on one core)::
     python -m tests.imaging.photo_accuracy --rows     # and one line per image
     python -m tests.imaging.photo_accuracy --sweep    # objects touching the material, 640 images
     python -m tests.imaging.photo_accuracy --gaps     # RSD with shadowed gaps, screen and plate
+    python -m tests.imaging.photo_accuracy --lighting # RSD with side light and vignetting, 12 seeds
 
 Every image is measured with the defaults (``background="auto"``, no plate, no ROI), as a
 new user would. Error = |measured - truth| (heaps: the worse flank; RSD: the worse of
@@ -104,6 +105,17 @@ def gap_cases(scene, blur, quality):
         yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
 
 
+def lighting_cases(scene, gaps, lit):
+    """``--lighting``: mixtures seeds 0-11 (photo seed = seed + 140), objects above crest and
+    toe or beside the crest in turn; with gaps blur 1 and JPEG 75, without blur 0.7 and JPEG
+    90; ``lit``: side light 0.3 and vignetting 0.3 together."""
+    for seed in range(12):
+        photo = photo_like(mixture_image(seed=seed), background=scene, objects=(("crest", "toe"), ("beside",))[seed % 2],
+                           blur=1.0 if gaps else 0.7, jpeg_quality=75 if gaps else 90, gaps=gaps,
+                           vignette=0.3 if lit else 0.0, side_light=0.3 if lit else 0.0, seed=seed + 140)
+        yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
+
+
 def rsd_cases(scene):
     """Seeds 0-5: odd seeds with shadowed gaps (blur 1, JPEG 75), even without (blur 0.7, JPEG 90);
     seeds 4-5 vignetting 0.3; a label and a tool above crest and toe."""
@@ -159,6 +171,14 @@ def gap_rows():
             for blur, quality in ((1.0, 75), (1.5, 60)) for scene in ("green", "clutter")]
 
 
+def lighting_rows():
+    """Rows of ``--lighting``: RSD per scene with and without gaps, side light and vignetting."""
+    return [(f"RSD, {NAMES[scene]}, {'shadowed gaps' if gaps else 'no gaps'}, "
+             f"{'side light + vignetting 0.3' if lit else 'even light'}", "rsd",
+             lambda s=scene, g=gaps, v=lit: lighting_cases(s, g, v))
+            for scene in ("green", "board", "gradient", "wall") for gaps in (False, True) for lit in (False, True)]
+
+
 def sweep_rows():
     """Rows of ``--sweep``: objects touching the material, wider than the table's rows."""
     return [(f"sweep: {kind}, object touching, {NAMES[scene]}", kind, lambda s=scene, k=kind: sweep_cases(s, k))
@@ -177,6 +197,8 @@ def main(argv=None):
     parser.add_argument("--only", default="", help="only rows whose name contains this")
     parser.add_argument("--gaps", action="store_true",
                         help="RSD with shadowed gaps instead, green screen and clutter with plate (48 images)")
+    parser.add_argument("--lighting", action="store_true",
+                        help="RSD per scene with and without gaps, side light and vignetting instead (192 images)")
     parser.add_argument("--sweep", action="store_true",
                         help="the wider sweep of objects touching the material instead (160 ledges, 480 heaps)")
     args = parser.parse_args(argv)
@@ -184,7 +206,8 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|---|---|")
     global GAP_PLATES
     GAP_PLATES = args.gaps
-    for name, kind, cases in (sweep_rows() if args.sweep else gap_rows() if args.gaps else rows()):
+    chosen = sweep_rows() if args.sweep else gap_rows() if args.gaps else lighting_rows() if args.lighting else rows()
+    for name, kind, cases in chosen:
         if args.only not in name:
             continue
         results = [measure(kind, truth, photo) for truth, photo in cases()]
