@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 import math
 import time
-from collections import Counter, defaultdict
+from collections import Counter
 
 import numpy as np
 
