@@ -110,8 +110,8 @@ def lighting_cases(scene, gaps, lit):
     toe or beside the crest in turn; with gaps blur 1 and JPEG 75, without blur 0.7 and JPEG
     90; ``lit``: side light 0.3 and vignetting 0.3 together."""
     for seed in range(12):
-        photo = photo_like(mixture_image(seed=seed), background=scene, objects=(("crest", "toe"), ("beside",))[seed % 2],
-                           blur=1.0 if gaps else 0.7, jpeg_quality=75 if gaps else 90, gaps=gaps,
+        objects = (("crest", "toe"), ("beside",))[seed % 2]
+        photo = photo_like(mixture_image(seed=seed), background=scene, objects=objects, blur=1.0 if gaps else 0.7, jpeg_quality=75 if gaps else 90, gaps=gaps,
                            vignette=0.3 if lit else 0.0, side_light=0.3 if lit else 0.0, seed=seed + 140)
         yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
 
