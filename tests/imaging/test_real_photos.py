@@ -201,3 +201,109 @@ def test_photos_are_segmented_at_the_working_resolution():
     assert result.working_scale == pytest.approx(working_shape((1000, 1400))[1] / 1400)
     assert abs(result.aor_deg - 35.0) < 1.0
     assert result.edge_x.max() > 1300  # results in full-image pixels
+
+
+@pytest.mark.parametrize("scene, seed", [("board", 5), ("gradient", 1), ("green", 5)])
+def test_mixture_with_shadowed_gaps_rsd_within_0_01(scene, seed):
+    # blur 1 and JPEG 75 spread each gap's shadow over the pellets' rims; they were counted as sinter
+    sample = mixture_image(seed=seed)
+    photo = photo_like(sample, background=scene, objects=("crest", "toe"), blur=1.0, jpeg_quality=75, gaps=True,
+                       vignette=0.3 if seed >= 4 else 0.0, seed=seed + 40)
+    result = measure_rsd(photo.image, mm_per_px=1.0)
+    assert result.status == "ok", result.reasons
+    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) < 0.01
+    assert abs(result.rsd_sinter - photo.truth["rsd_sinter"]) < 0.01
+    assert result.tiles_kept == photo.truth["tiles_kept"]
+
+
+def test_gap_rims_next_to_pellets_are_not_sinter():
+    from scipy import ndimage
+
+    from imaging import segment_image
+
+    sample = mixture_image(seed=5)
+    photo = photo_like(sample, background="green", blur=1.0, jpeg_quality=75, gaps=True, seed=45)
+    labels = segment_image(photo.image)
+    near_pellet = sample.gaps & ndimage.binary_dilation(photo.labels == 1, iterations=2)
+    assert near_pellet.sum() > 1000
+    assert np.mean(labels[near_pellet] == 2) < 0.35  # 0.75 when the rim was left to the luma threshold
+    pellet_rim = (photo.labels == 1) & ndimage.binary_dilation(sample.gaps)
+    assert np.mean(labels[pellet_rim] == 2) < 0.2  # 0.33 before
+
+
+def test_ledge_with_a_label_standing_on_the_crest_is_ok_within_1_degree():
+    # no background between the label and the material: the colour cut cannot take it off
+    sample = slope_image(angle_deg=27.0, descends="right", material="pellet", seed=3)
+    photo = photo_like(sample, background="board", objects=("crest",), object_clearance=0, jpeg_quality=75, gaps=True,
+                       seed=103)
+    result = measure_aor(photo.image)
+    assert abs(result.aor_deg - 27.0) < 1.0
+    assert result.status == "ok", result.reasons
+
+
+def test_heap_with_a_label_behind_its_apex_is_suspect():
+    # the label's top was taken for the apex: right flank off by 1.7 deg, and "ok" before the roof gate
+    sample = heap_image(left_deg=24.0, right_deg=38.5, apex_x=336, material="mixture", seed=51)
+    photo = photo_like(sample, background="wall", objects=("crest", "beside"), object_clearance=-30, gaps=True,
+                       jpeg_quality=75, vignette=0.3, seed=301)
+    result = measure_aor(photo.image, kind="heap")
+    assert abs(result.aor_right_deg - 38.5) > 1.5
+    assert result.status == "suspect"
+    assert any("above the two flanks' lines" in r for r in result.reasons)
+
+
+# (kind, angle or flanks, descends / apex x, material, scene, objects, clearance, seed)
+TOUCHING = [
+    ("ledge", (47.3,), "right", "pellet", "wall", ("toe", "beside", "crest"), 0, 8),
+    ("ledge", (51.3,), "left", "mixture", "gradient", ("beside",), -15, 9),
+    ("ledge", (19.3,), "left", "mixture", "clutter", ("crest", "beside"), -15, 1),
+    ("heap", (34.0, 31.0), 432, "pellet", "board", ("crest", "beside"), 0, 56),
+    ("heap", (22.0, 40.0), 320, "pellet", "gradient", ("crest",), -15, 50),
+]
+
+
+@pytest.mark.parametrize("kind, truth, where, material, scene, objects, clearance, seed", TOUCHING)
+def test_object_touching_the_material_is_within_target_or_suspect(kind, truth, where, material, scene, objects,
+                                                                  clearance, seed):
+    if kind == "ledge":
+        sample = slope_image(angle_deg=truth[0], descends=where, material=material, seed=seed)
+    else:
+        sample = heap_image(left_deg=truth[0], right_deg=truth[1], apex_x=where, material=material, seed=seed)
+    photo = photo_like(sample, background=scene, objects=objects, object_clearance=clearance, gaps=True,
+                       jpeg_quality=75, seed=200 + seed)
+    try:
+        result = measure_aor(photo.image, kind=kind)
+    except ImagingError:
+        return  # refused is allowed
+    measured = (result.aor_deg,) if kind == "ledge" else (result.aor_left_deg, result.aor_right_deg)
+    error = max(abs(m - t) for m, t in zip(measured, truth))
+    assert result.status != "ok" or error < (1.0 if kind == "ledge" else 1.5), (error, result.reasons)
+
+
+def test_heap_with_a_label_standing_on_its_apex_is_refitted_without_it():
+    sample = heap_image(left_deg=34.0, right_deg=31.0, apex_x=432, material="pellet", seed=56)
+    photo = photo_like(sample, background="board", objects=("crest", "beside"), object_clearance=0, gaps=True,
+                       jpeg_quality=75, seed=256)
+    result = measure_aor(photo.image, kind="heap")
+    assert result.status == "ok", result.reasons
+    assert result.dropped_columns > 50  # the label's columns, left out of the fit
+    assert abs(result.aor_left_deg - 34.0) < 1.5
+    assert abs(result.aor_right_deg - 31.0) < 1.5
+
+
+def test_a_24_megapixel_photo_is_measured_in_under_10_seconds():
+    import time
+
+    import cv2
+
+    sample = slope_image(angle_deg=33.0, shape=(400, 600), material="mixture", seed=1)
+    photo = photo_like(sample, background="board", objects=("crest", "toe"), gaps=True, jpeg_quality=75, seed=2)
+    big = cv2.resize(photo.image, (6000, 4000), interpolation=cv2.INTER_LINEAR)  # 24 MP
+    start = time.perf_counter()
+    result = measure_aor(big)
+    assert time.perf_counter() - start < 10.0
+    assert abs(result.aor_deg - 33.0) < 1.0 and result.status == "ok", result.reasons
+    start = time.perf_counter()
+    with pytest.raises(NoMaterialError):
+        measure_aor(np.full((4000, 6000, 3), 255, np.uint8))
+    assert time.perf_counter() - start < 10.0
