@@ -18,7 +18,7 @@ from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import NonFiniteStateError, SolverOptions
 from dem.state import MAX_WALL_CONTACTS
-from test_list_capacity import _all_pointers
+from test_list_capacity import _all_pointers, _pile
 
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 1e7, 0.25)
@@ -197,25 +197,6 @@ def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device, integrator)
     assert np.all(np.isfinite(x)) and x[0, 1] == pytest.approx(40e-3) and x[3, 2] == pytest.approx(40e-3)
     assert x[2, 0] - x[1, 0] < 0.01  # world 1 frozen in contact, at its last finite state
     _assert_same(_snapshot(sim), _snapshot(ref), exact=device == "cpu")
-
-
-def _pile(device, capacity, graph_steps=None, integrator="euler", n=400, seed=3):
-    """The settling pile of test_list_capacity (400 polydisperse spheres thrown into an open
-    box: the list is rebuilt every few steps and grows threefold), with ``graph_steps`` and
-    ``integrator``."""
-    b = ModelBuilder()
-    g = b.add_material(GRAIN)
-    s = b.add_material(STEEL)
-    b.set_interaction(g, g, Interaction(0.5, 0.1, 0.5))
-    b.set_interaction(g, s, Interaction(0.5, 0.1, 0.5))
-    w = b.add_world()
-    rng = np.random.default_rng(seed)
-    r = rng.uniform(2e-3, 4e-3, n)
-    b.add_spheres(w, random_in_box(r, (-0.025, -0.025, 0.0), (0.025, 0.025, 0.09), rng=rng), r, g,
-                  velocities=rng.normal(0.0, 0.1, (n, 3)) + (0.0, 0.0, -1.5))
-    b.add_box(w, (0.0, 0.0, 0.05), (0.025, 0.025, 0.05), s, open_faces=("+z",))
-    opts = SolverOptions(pair_capacity=capacity, graph_steps=graph_steps, integrator=integrator)
-    return Simulation(*b.finalize(device), opts)
 
 
 @pytest.mark.parametrize("integrator", ["euler", "verlet"])

@@ -18,9 +18,10 @@ GRAIN = Material("grain", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 1e7, 0.25)
 
 
-def _pile(device, capacity=None, n=400, seed=3):
+def _pile(device, capacity=None, n=400, seed=3, **options):
     """Polydisperse spheres thrown down into an open box: the list is rebuilt every few
-    steps and grows more than threefold as the pile forms (1500 steps)."""
+    steps and grows more than threefold as the pile forms (1500 steps); ``options`` are
+    further SolverOptions (graph_steps, integrator)."""
     b = ModelBuilder()
     g = b.add_material(GRAIN)
     s = b.add_material(STEEL)
@@ -32,7 +33,7 @@ def _pile(device, capacity=None, n=400, seed=3):
     b.add_spheres(w, random_in_box(r, (-0.025, -0.025, 0.0), (0.025, 0.025, 0.09), rng=rng), r, g,
                   velocities=rng.normal(0.0, 0.1, (n, 3)) + (0.0, 0.0, -1.5))
     b.add_box(w, (0.0, 0.0, 0.05), (0.025, 0.025, 0.05), s, open_faces=("+z",))
-    return Simulation(*b.finalize(device), SolverOptions(pair_capacity=capacity))
+    return Simulation(*b.finalize(device), SolverOptions(pair_capacity=capacity, **options))
 
 
 def _arrays(obj, prefix):
