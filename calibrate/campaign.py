@@ -139,13 +139,15 @@ class MixtureStage:
 class Execution:
     """Where the runs go: executor, workers (0 = one per core), worlds per batch (0 = a
     stage's runs of each rig and material split evenly over the workers), device, Dask scheduler address (None = a
-    LocalCluster), per-batch wall limit (s), lease (s)."""
+    LocalCluster), GPUs of a local Dask cluster of one worker per GPU (``"all"`` or a count as
+    text, None = none), per-batch wall limit (s), lease (s)."""
 
     executor: str = "processes"
     workers: int = 0
     batch: int = 1
     device: str = "cpu"
     scheduler: str | None = None
+    gpus: str | None = None
     timeout_s: float = 3600.0
     lease_s: float = 60.0
 
@@ -391,11 +393,18 @@ def _stages(table: dict):
 
 def _execution(table: dict) -> Execution:
     where = "execution"
-    t = _keys(where, table, optional=("executor", "workers", "batch", "device", "scheduler", "timeout_s", "lease_s"))
+    t = _keys(where, table, optional=("executor", "workers", "batch", "device", "scheduler", "gpus", "timeout_s",
+                                      "lease_s"))
     device = _text(f"{where}.device", t.get("device", "cpu"))
     if not (device == "cpu" or device.startswith("cuda")):
         raise CampaignError(f"{where}.device = {device!r} is not allowed; 'cpu', 'cuda' or 'cuda:N'")
+    gpus = t.get("gpus")
+    if gpus is not None and gpus != "all":
+        if not (isinstance(gpus, int) and not isinstance(gpus, bool) and 1 <= gpus <= 4096):
+            raise CampaignError(f"{where}.gpus = {gpus!r} is not allowed; 'all' or a count 1..4096")
+        gpus = str(gpus)
     return Execution(
+        gpus=gpus,
         executor=_choice(f"{where}.executor", t.get("executor", "processes"), EXECUTORS),
         workers=_number(f"{where}.workers", t.get("workers", 0), 0, 4096, integer=True),
         batch=_number(f"{where}.batch", t.get("batch", 1), 0, 100000, integer=True),

@@ -45,6 +45,10 @@ def _execution_options(func):
                      help="Runs per batch (worlds of one model); 0 = the runs of each rig and material of a stage split evenly over the workers."),
         click.option("--device", default=None, help="cpu, cuda (each worker its own card) or cuda:N."),
         click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (executor dask)."),
+        click.option("--gpus", default=None, metavar="all|N",
+                     help="Executor dask: one local worker per GPU of this host (all, or the first N), each pinned "
+                          "to its card; the batch is then 0 (each group's runs split evenly over the cards, parts "
+                          "that fit a card) unless --batch is given."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, min_open=True), default=None,
                      help="Wall limit of one batch, s (processes, dask)."),
         click.option("--progress/--no-progress", default=True, show_default=True, help="Draw a progress bar."),
@@ -62,12 +66,19 @@ def _campaign_option(func):
 class _Session:
     """A command's campaign, ledger, executor and progress, opened and closed together."""
 
-    def __init__(self, directory, campaign_file, executor, workers, batch, device, scheduler, timeout_s, progress):
+    def __init__(self, directory, campaign_file, executor, workers, batch, device, scheduler, gpus, timeout_s, progress):
         from .ledger import Ledger
         from .provenance import attach_log, open_directory
         from .runner import Progress, Settings
         from .stages import Context, with_experiments
 
+        from .executors import GpuError, select_gpus
+
+        if gpus is not None:  # before the directory is made: a host without the GPUs asked for
+            try:
+                select_gpus(gpus)
+            except GpuError as exc:
+                raise click.ClickException(str(exc)) from None
         try:
             campaign = open_directory(directory, campaign_file)
         except CampaignError as exc:
@@ -77,13 +88,20 @@ class _Session:
         campaign = with_experiments(campaign, directory)
         ex = campaign.execution
         kind = executor or ex.executor
-        self.device = device or ex.device
-        batch = ex.batch if batch is None else batch
+        gpus = gpus if gpus is not None else ex.gpus
+        self.device = "cuda" if gpus is not None else device or ex.device
+        batch = (0 if gpus is not None else ex.batch) if batch is None else batch
         from .executors import make_executor
 
+        try:
+            executor_object = make_executor(kind, workers=ex.workers if workers is None else workers, device=self.device,
+                                            scheduler=scheduler or ex.scheduler, gpus=gpus)
+        except GpuError as exc:
+            logging.getLogger("calibrate").removeHandler(self._handler)
+            self._handler.close()
+            raise click.ClickException(str(exc)) from None
+        self.executor = executor_object
         self.ledger = Ledger(directory, ex.lease_s)
-        self.executor = make_executor(kind, workers=ex.workers if workers is None else workers, device=self.device,
-                                      scheduler=scheduler or ex.scheduler)
         self.progress = Progress() if progress else None
         settings = Settings(self.executor, batch=batch, device=self.device, timeout_s=timeout_s or ex.timeout_s,
                             progress=self.progress)

@@ -18,12 +18,13 @@ results); it knows nothing of the ledger.
 from __future__ import annotations
 
 import logging
+import math
 import multiprocessing
 import os
 import threading
 import time
 import traceback
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from multiprocessing.connection import wait as _wait_connections
 
 log = logging.getLogger(__name__)
@@ -244,98 +245,382 @@ class ProcessExecutor:
 
 
 # ------------------------------------------------------------------ dask
-def _set_worker_device(device: str):
-    os.environ[DEVICE_ENV] = device
-    return device
+#: Fraction of a card's free memory (measured by its worker once Warp holds its context)
+#: that one batch may take: the rest is for Warp's temporaries and the contact lists' growth.
+GPU_HEADROOM = 0.8
+
+#: Bytes a body takes in a packed bed per byte it takes in the freshly built model: the
+#: contact list starts at one partner slot per sphere and grows (x1.5 on overflow) to the
+#: partners of a packed bed, and a batch's hash grid and Warp's scratch come on top.
+PACKED_GROWTH = 4.0
+
+
+class GpuError(ValueError):
+    """A ``--gpus`` value this host cannot give, or a batch one world of which does not fit a card."""
+
+
+def cuda_cards() -> list[str]:
+    """This host's CUDA GPUs as the ``CUDA_VISIBLE_DEVICES`` entries that name them (``"0"``,
+    ``"1"``, ...; this process's own ``CUDA_VISIBLE_DEVICES`` entries when it has one); ``[]``
+    where there is no CUDA driver or no GPU.
+
+    Asks the driver (``cuInit``, ``cuDeviceGetCount``) through ctypes: no context is made and
+    Warp is not imported here, so the workers are the only processes holding the cards.
+    """
+    import ctypes
+
+    try:
+        lib = ctypes.CDLL("libcuda.so.1")
+    except OSError:
+        return []
+    count = ctypes.c_int(0)
+    if lib.cuInit(0) != 0 or lib.cuDeviceGetCount(ctypes.byref(count)) != 0:
+        return []
+    visible = os.environ.get("CUDA_VISIBLE_DEVICES")
+    if visible is None:
+        return [str(i) for i in range(count.value)]
+    return [v.strip() for v in visible.split(",") if v.strip()][:count.value]
+
+
+def select_gpus(value, cards=None) -> list[str]:
+    """The cards ``--gpus VALUE`` takes: ``"all"`` or a count ``1..N`` of this host's
+    ``cards`` (default :func:`cuda_cards`); anything else raises :class:`GpuError` naming the
+    value and what is allowed.
+
+    Examples
+    --------
+    >>> select_gpus("all", ["0", "1", "2"])
+    ['0', '1', '2']
+    >>> select_gpus(2, ["0", "1", "2"])
+    ['0', '1']
+    >>> select_gpus("4", ["0", "1"])
+    Traceback (most recent call last):
+    ...
+    calibrate.executors.GpuError: --gpus 4 is not allowed: this host has 2 CUDA GPU(s); allowed: 'all' or a count 1..2
+    >>> select_gpus("all", [])
+    Traceback (most recent call last):
+    ...
+    calibrate.executors.GpuError: --gpus all is not allowed: this host has no CUDA GPU (no driver or no card found); leave --gpus out to run on the CPU
+    """
+    cards = cuda_cards() if cards is None else list(cards)
+    text = str(value).strip().lower()
+    if cards:
+        allowed = f"this host has {len(cards)} CUDA GPU(s); allowed: 'all' or a count 1..{len(cards)}"
+    else:
+        allowed = "this host has no CUDA GPU (no driver or no card found); leave --gpus out to run on the CPU"
+    if text == "all" and cards:
+        return cards
+    try:
+        k = int(text)
+    except ValueError:
+        k = None
+    if k is None or not 1 <= k <= len(cards):
+        raise GpuError(f"--gpus {value} is not allowed: {allowed}")
+    return cards[:k]
+
+
+def gpu_batch_size(runs: int, gpus: int, free_bytes: float, bodies_per_world: float, bytes_per_body: float,
+                   headroom: float = GPU_HEADROOM) -> int:
+    """Worlds per batch for ``runs`` runs on ``gpus`` cards of ``free_bytes`` free memory each,
+    a world of ``bodies_per_world`` bodies taking ``bytes_per_body`` each.
+
+    A card holds at most ``floor(headroom * free_bytes / (bodies_per_world * bytes_per_body))``
+    worlds; the runs go in as few rounds of one batch per card as that allows, split evenly,
+    so that every card has a batch in every round and the last round ends on all cards
+    together (no card left working alone at the end of a stage). Raises :class:`GpuError` when
+    one world does not fit.
+
+    Examples
+    --------
+    147 runs on 8 cards of 70 GiB free, 150000 bodies of 40 kB a world (6 GB: 10 worlds fit
+    0.8 of a card): 2 rounds of a batch per card, batches of 10 (15 of them, the last of 7).
+
+    >>> gpu_batch_size(147, 8, 70 * 2**30, 150_000, 40_000)
+    10
+    >>> gpu_batch_size(147, 8, 700 * 2**30, 150_000, 40_000)   # 19 fit: one round
+    19
+    >>> gpu_batch_size(6, 8, 70 * 2**30, 150_000, 40_000)      # fewer runs than cards
+    1
+    """
+    per_world = float(bodies_per_world) * float(bytes_per_body)
+    if runs < 1 or gpus < 1:
+        raise GpuError(f"{runs} run(s) on {gpus} GPU(s): at least one of each is needed")
+    fits = int(headroom * float(free_bytes) // per_world) if per_world > 0 else runs
+    if fits < 1:
+        raise GpuError(f"one world of {bodies_per_world:.0f} bodies x {bytes_per_body:.0f} B = {per_world / 2**30:.2f} GiB "
+                       f"does not fit {headroom:g} of a card's {float(free_bytes) / 2**30:.2f} GiB free")
+    rounds = math.ceil(runs / (gpus * fits))
+    return math.ceil(runs / (rounds * gpus))
+
+
+def split_runs(runs: tuple, size: int) -> list:
+    """``runs`` in ``ceil(len / size)`` consecutive parts of at most ``size``, their lengths
+    differing by at most one.
+
+    >>> [len(p) for p in split_runs(tuple(range(19)), 10)]
+    [10, 9]
+    >>> [len(p) for p in split_runs(tuple(range(21)), 10)]
+    [7, 7, 7]
+    """
+    k = max(1, math.ceil(len(runs) / max(1, size)))
+    q, r = divmod(len(runs), k)
+    parts, i = [], 0
+    for j in range(k):
+        n = q + (j < r)
+        parts.append(runs[i:i + n])
+        i += n
+    return [p for p in parts if p]
+
+
+def _array_bytes(obj, seen: set, depth: int = 3) -> int:
+    """Bytes of the Warp arrays reachable from ``obj``'s attributes (``depth`` levels down)."""
+    import warp as wp
+
+    total = 0
+    for value in list(vars(obj).values()) if hasattr(obj, "__dict__") else []:
+        if isinstance(value, wp.array):
+            if value.ptr is not None and value.ptr not in seen:
+                seen.add(value.ptr)
+                total += int(value.capacity or 0)
+        elif depth > 0 and hasattr(value, "__dict__") and type(value).__module__.split(".")[0] in ("dem", "calibrate"):
+            if id(value) not in seen:
+                seen.add(id(value))
+                total += _array_bytes(value, seen, depth - 1)
+    return total
+
+
+def world_footprint(rig_name: str, params: dict, coarse: float, scene: str | None) -> dict:
+    """One world of ``rig_name`` built on the CPU (not stepped): ``bodies``, ``spheres``,
+    ``bytes`` (its Warp arrays as built) and ``bytes_per_body`` (those bytes per body times
+    :data:`PACKED_GROWTH`, the estimate a card's batches are sized with)."""
+    from calibrate.rigs import get_rig
+    from calibrate.rigs.batch import base_config, build_batch
+
+    rig = get_rig(rig_name)
+    batch = build_batch(rig, [_params(rig, params)], base_config(rig, scene, coarse), device="cpu")
+    model = batch.sim.model if hasattr(batch.sim, "model") else None
+    bodies = int(model.n_bodies) if model is not None else 0
+    spheres = int(model.n_spheres) if model is not None else 0
+    nbytes = _array_bytes(batch.sim, set())
+    return dict(bodies=bodies, spheres=spheres, bytes=nbytes,
+                bytes_per_body=PACKED_GROWTH * nbytes / max(1, bodies))
+
+
+def _gpu_memory() -> dict:
+    """In a worker: its card's free and total bytes as Warp sees them (its context made)."""
+    import warp as wp
+
+    wp.init()
+    device = wp.get_device(resolve_device("cuda"))
+    return dict(device=str(device), name=getattr(device, "name", ""), free=int(device.free_memory),
+                total=int(device.total_memory), visible=os.environ.get("CUDA_VISIBLE_DEVICES"))
+
+
+def _run_part(work: BatchWork) -> tuple:
+    """A Dask task: the batch's results and where it ran (``host:pid``, the worker's cards)."""
+    import socket
+
+    where = dict(host=socket.gethostname(), pid=os.getpid(), visible=os.environ.get("CUDA_VISIBLE_DEVICES"))
+    return execute_batch(work), where
+
+
+def pinned_cluster(cards, **scheduler_options):
+    """A local Dask cluster of one worker process per card of ``cards`` (one thread each),
+    the worker's ``CUDA_VISIBLE_DEVICES`` its card alone, so that ``cuda:0`` inside it is its
+    card; its Nanny sets it before the worker starts (and again when it restarts a worker
+    that died), so before Warp makes a CUDA context."""
+    from dask.distributed import Nanny, Scheduler, SpecCluster
+
+    workers = {f"gpu-{i}": {"cls": Nanny, "options": {"nthreads": 1, "env": {"CUDA_VISIBLE_DEVICES": str(card),
+                                                                              DEVICE_ENV: "cuda:0"}}}
+               for i, card in enumerate(cards)}
+    scheduler = {"cls": Scheduler, "options": dict(dict(dashboard_address=None), **scheduler_options)}
+    return SpecCluster(workers=workers, scheduler=scheduler, silence_logs=logging.WARNING)
+
+
+@dataclass
+class _Job:
+    work: BatchWork
+    parts: list          # [(future, part BatchWork)]
+    deadline: float
+    results: dict = field(default_factory=dict)   # part index -> results
 
 
 class DaskExecutor:
-    """One task per batch on a Dask cluster.
+    """Batches as tasks on a Dask cluster; a worker takes a whole batch (a task) at a time.
+
+    A task is retried by Dask on another worker when the worker running it dies (up to
+    ``distributed.scheduler.allowed-failures`` times): results reach the ledger only through
+    this process, so a lost worker loses nothing and records nothing twice.
+
+    On GPUs (``device`` ``cuda``), every worker's card is measured when the executor starts
+    (free memory with Warp's context made) and a batch bigger than the smallest card holds is
+    split into equal parts (:func:`gpu_batch_size`, :func:`world_footprint`), one task each;
+    its results go back together.
 
     Parameters
     ----------
     scheduler : str, optional
         Address of a running scheduler (e.g. ``tcp://head:8786``, or one that
-        dask-jobqueue's ``SLURMCluster`` started); None starts a LocalCluster.
+        dask-jobqueue's ``SLURMCluster`` started); None starts a local cluster.
     workers : int
-        LocalCluster workers (0 = one per core); each has one thread.
+        LocalCluster workers on the CPU (0 = one per core); each has one thread.
     device : str
-        The campaign's device; with ``cuda`` each LocalCluster worker gets its own card.
+        The campaign's device; ``cuda``: each worker its own card (``cuda:0`` of a worker
+        pinned by ``CUDA_VISIBLE_DEVICES``, or ``$SEGCAL_DEVICE``).
     processes : bool
-        LocalCluster workers as processes (True) or threads of this process.
+        CPU LocalCluster workers as processes (True) or threads of this process.
+    cards : list of str, optional
+        ``CUDA_VISIBLE_DEVICES`` entries (see :func:`select_gpus`): a local cluster of one
+        worker process per card, pinned to it (:func:`pinned_cluster`).
+    bytes_per_body : float, optional
+        Bytes a body takes on a card (default: :func:`world_footprint`'s estimate per rig).
     """
 
-    def __init__(self, scheduler: str | None = None, workers: int = 0, device: str = "cpu", processes: bool = True):
+    def __init__(self, scheduler: str | None = None, workers: int = 0, device: str = "cpu", processes: bool = True,
+                 cards=None, bytes_per_body: float | None = None):
         from dask.distributed import Client, LocalCluster
 
         self._cluster = None
-        if scheduler is None:
+        if cards is not None and scheduler is not None:
+            raise GpuError("--gpus starts one local worker per GPU; with --scheduler the cluster's workers are "
+                           "used as they were started (one per GPU, see docs/calibration.md)")
+        if scheduler is not None:
+            self.client = Client(scheduler)
+        elif cards is not None:
+            if not cards:
+                raise GpuError("no GPU to start a worker on")
+            self._cluster = pinned_cluster(list(cards))
+            self.client = Client(self._cluster)
+            self.client.wait_for_workers(len(cards))
+        else:
             n = workers or os.cpu_count() or 1
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
                                          dashboard_address=None)
             self.client = Client(self._cluster)
-            if device == "cuda":
-                self._assign_cards()
-        else:
-            self.client = Client(scheduler)
         info = self.client.scheduler_info()
         self.slots = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))
-        self._futures = {}
+        self.device = device
+        self.bytes_per_body = bytes_per_body
+        self.cards = {}          # worker address -> _gpu_memory() of its card
+        self.free_bytes = None   # the smallest card's free bytes
+        self.ran_on = {}         # task label -> where it ran, last attempt (see _run_part)
+        self._footprints = {}
+        self._jobs = {}
+        if device.startswith("cuda"):
+            self._measure_cards()
 
-    def _assign_cards(self):
-        import warp as wp
+    def _measure_cards(self):
+        try:
+            self.cards = self.client.run(_gpu_memory)
+        except Exception as exc:  # a worker without CUDA: batches go unsplit
+            log.warning("could not measure the workers' GPUs (%s: %s); batches are not sized to them",
+                        type(exc).__name__, exc)
+            return
+        for address, card in sorted(self.cards.items()):
+            log.info("worker %s: %s %s, %.1f of %.1f GiB free (CUDA_VISIBLE_DEVICES=%s)", address, card["device"],
+                     card["name"], card["free"] / 2**30, card["total"] / 2**30, card["visible"])
+        if self.cards:
+            self.free_bytes = min(c["free"] for c in self.cards.values())
 
-        wp.init()
-        cards = max(1, wp.get_cuda_device_count())
-        for i, address in enumerate(sorted(self.client.scheduler_info()["workers"])):
-            self.client.run(_set_worker_device, f"cuda:{i % cards}", workers=[address])
+    def footprint(self, work: BatchWork) -> dict:
+        """:func:`world_footprint` of the batch's rig, scale and material (built once on a worker)."""
+        values = dict(work.runs[0][1])
+        key = (work.rig, work.coarse, work.scene, values.get("material"))
+        if key not in self._footprints:
+            self._footprints[key] = self.client.submit(world_footprint, work.rig, values, work.coarse, work.scene,
+                                                       pure=False).result()
+        return self._footprints[key]
+
+    def parts(self, work: BatchWork) -> list:
+        """The batch as the tasks it goes in: itself, or on GPUs its parts that fit a card."""
+        if self.free_bytes is None or len(work.runs) < 2:
+            return [work]
+        fp = self.footprint(work)
+        size = gpu_batch_size(len(work.runs), 1, self.free_bytes, fp["bodies"], self.bytes_per_body or fp["bytes_per_body"])
+        chunks = split_runs(work.runs, size)
+        if len(chunks) == 1:
+            return [work]
+        log.info("batch %s: %d worlds of %d bodies, %d a card: %d parts", work.label, len(work.runs), fp["bodies"],
+                 size, len(chunks))
+        return [replace(work, runs=c, label=f"{work.label}.{i}") for i, c in enumerate(chunks)]
 
     def submit(self, work: BatchWork):
-        """Submit a batch as one task."""
-        future = self.client.submit(execute_batch, work, pure=False, key=f"batch-{work.label}")
-        self._futures[future] = (work, time.monotonic() + work.timeout_s + KILL_GRACE_S)
+        """Submit a batch as one task (or, on GPUs, as its parts that fit a card)."""
+        try:
+            parts = self.parts(work)
+        except GpuError:
+            raise
+        except Exception as exc:  # the footprint could not be built: the batch goes whole
+            log.warning("batch %s: no footprint (%s: %s); submitted whole", work.label, type(exc).__name__, exc)
+            parts = [work]
+        futures = [(self.client.submit(_run_part, p, pure=False, key=f"batch-{p.label}"), p) for p in parts]
+        # parts may queue behind each other on one worker: each gets its own wall limit
+        deadline = time.monotonic() + len(parts) * (work.timeout_s + KILL_GRACE_S)
+        self._jobs[work.label] = _Job(work, futures, deadline)
 
     def poll(self, timeout: float) -> list:
-        """Tasks finished within ``timeout`` s, or cancelled past their wall limit."""
+        """Batches whose tasks all finished within ``timeout`` s, or cancelled past their wall limit."""
         from dask.distributed import wait
 
-        if not self._futures:
+        pending = [f for job in self._jobs.values() for i, (f, _) in enumerate(job.parts) if i not in job.results]
+        if not pending:
             return []
         now = time.monotonic()
-        wait_s = max(0.0, min([timeout] + [d - now for _, d in self._futures.values()]))
+        wait_s = max(0.0, min([timeout] + [j.deadline - now for j in self._jobs.values()]))
         try:
-            wait(list(self._futures), timeout=wait_s, return_when="FIRST_COMPLETED")
+            wait(pending, timeout=wait_s, return_when="FIRST_COMPLETED")
         except TimeoutError:  # nothing finished in time
             pass
-        done_set = {f for f in self._futures if f.done()}
         out = []
-        for future in list(self._futures):
-            work, deadline = self._futures[future]
-            if future in done_set:
-                del self._futures[future]
+        for label, job in list(self._jobs.items()):
+            for i, (future, part) in enumerate(job.parts):
+                if i in job.results or not future.done():
+                    continue
                 try:
-                    out.append((work, future.result()))
-                except Exception as exc:  # a worker lost or a task that raised
-                    out.append((work, _failed(work, f"dask task failed: {type(exc).__name__}: {exc}")))
-            elif time.monotonic() > deadline:
-                del self._futures[future]
-                future.cancel()
-                out.append((work, _failed(work, f"timed out after {work.timeout_s:g} s")))
+                    results, where = future.result()
+                    self.ran_on[part.label] = where
+                    job.results[i] = results
+                except Exception as exc:  # a task that raised, or killed its workers too often
+                    job.results[i] = _failed(part, f"dask task failed: {type(exc).__name__}: {exc}")
+            if len(job.results) < len(job.parts) and time.monotonic() > job.deadline:
+                for i, (future, part) in enumerate(job.parts):
+                    if i not in job.results:
+                        future.cancel()
+                        job.results[i] = _failed(part, f"timed out after {part.timeout_s:g} s")
+            if len(job.results) == len(job.parts):
+                del self._jobs[label]
+                out.append((job.work, [r for i in range(len(job.parts)) for r in job.results[i]]))
         return out
 
     def close(self):
-        """Close the client (and the LocalCluster it started)."""
+        """Close the client (and the local cluster it started)."""
         self.client.close()
         if self._cluster is not None:
             self._cluster.close()
 
 
-def make_executor(kind: str, *, workers: int = 0, device: str = "cpu", scheduler: str | None = None):
-    """The executor named ``kind`` (``serial``, ``batch``, ``processes`` or ``dask``)."""
+def make_executor(kind: str, *, workers: int = 0, device: str = "cpu", scheduler: str | None = None, gpus=None):
+    """The executor named ``kind`` (``serial``, ``batch``, ``processes`` or ``dask``).
+
+    ``gpus`` (``"all"`` or a count, :func:`select_gpus`): a local Dask cluster of one worker
+    per GPU, pinned to it; ``device`` is then ``cuda``. With the Dask executor, no scheduler
+    and ``device = "cuda"``, it is ``"all"``.
+    """
+    if gpus is not None and kind != "dask":
+        raise GpuError(f"--gpus {gpus} needs --executor dask (one Dask worker per GPU), not {kind!r}")
     if kind in ("serial", "batch"):
         return SerialExecutor()
     if kind == "processes":
         return ProcessExecutor(workers)
     if kind == "dask":
+        if gpus is not None or (device == "cuda" and scheduler is None):
+            if gpus is not None and scheduler is not None:
+                raise GpuError(f"--gpus {gpus} starts one local worker per GPU; with --scheduler the cluster's workers "
+                               "are used as they were started (one per GPU, see docs/calibration.md)")
+            if device not in ("cuda", "cpu") and gpus is not None:
+                raise GpuError(f"--gpus {gpus} pins every worker to its card (cuda:0 inside it); --device {device} "
+                               "is not allowed with it: leave --device out or give cuda")
+            return DaskExecutor(device="cuda", cards=select_gpus("all" if gpus is None else gpus))
         return DaskExecutor(scheduler, workers, device)
     raise ValueError(f"executor {kind!r} is not allowed; one of serial, processes, batch, dask")
