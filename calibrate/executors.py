@@ -528,8 +528,9 @@ class DaskExecutor:
         values = dict(work.runs[0][1])
         key = (work.rig, work.coarse, work.scene, values.get("material"))
         if key not in self._footprints:
+            # ahead of the batches queued on the workers (a build, seconds)
             self._footprints[key] = self.client.submit(world_footprint, work.rig, values, work.coarse, work.scene,
-                                                       pure=False).result()
+                                                       pure=False, priority=100).result()
         return self._footprints[key]
 
     def parts(self, work: BatchWork) -> list:
@@ -537,7 +538,12 @@ class DaskExecutor:
         if self.free_bytes is None or len(work.runs) < 2:
             return [work]
         fp = self.footprint(work)
-        size = gpu_batch_size(len(work.runs), 1, self.free_bytes, fp["bodies"], self.bytes_per_body or fp["bytes_per_body"])
+        try:
+            size = gpu_batch_size(len(work.runs), 1, self.free_bytes, fp["bodies"],
+                                  self.bytes_per_body or fp["bytes_per_body"])
+        except GpuError as exc:  # an estimate: the card may still hold one world
+            log.warning("batch %s: %s; its worlds go one a task", work.label, exc)
+            size = 1
         chunks = split_runs(work.runs, size)
         if len(chunks) == 1:
             return [work]
@@ -549,8 +555,6 @@ class DaskExecutor:
         """Submit a batch as one task (or, on GPUs, as its parts that fit a card)."""
         try:
             parts = self.parts(work)
-        except GpuError:
-            raise
         except Exception as exc:  # the footprint could not be built: the batch goes whole
             log.warning("batch %s: no footprint (%s: %s); submitted whole", work.label, type(exc).__name__, exc)
             parts = [work]
