@@ -417,11 +417,14 @@ def _gpu_memory() -> dict:
 
 
 def _run_part(work: BatchWork) -> tuple:
-    """A Dask task: the batch's results and where it ran (``host:pid``, the worker's cards)."""
+    """A Dask task: the batch's results and where it ran (``host``, ``pid``, the worker's
+    ``CUDA_VISIBLE_DEVICES``, ``start`` epoch s and ``wall_s``)."""
     import socket
 
-    where = dict(host=socket.gethostname(), pid=os.getpid(), visible=os.environ.get("CUDA_VISIBLE_DEVICES"))
-    return execute_batch(work), where
+    start = time.time()
+    results = execute_batch(work)
+    return results, dict(host=socket.gethostname(), pid=os.getpid(), visible=os.environ.get("CUDA_VISIBLE_DEVICES"),
+                         start=start, wall_s=time.time() - start)
 
 
 def pinned_cluster(cards, **scheduler_options):
@@ -625,6 +628,13 @@ def make_executor(kind: str, *, workers: int = 0, device: str = "cpu", scheduler
             if device not in ("cuda", "cpu") and gpus is not None:
                 raise GpuError(f"--gpus {gpus} pins every worker to its card (cuda:0 inside it); --device {device} "
                                "is not allowed with it: leave --device out or give cuda")
-            return DaskExecutor(device="cuda", cards=select_gpus("all" if gpus is None else gpus))
+            try:
+                cards = select_gpus("all" if gpus is None else gpus)
+            except GpuError as exc:
+                if gpus is not None:
+                    raise
+                raise GpuError(f"--device cuda with --executor dask and no --scheduler starts one worker per GPU, "
+                               f"as --gpus all: {str(exc).split(': ', 1)[1]}") from None
+            return DaskExecutor(device="cuda", cards=cards)
         return DaskExecutor(scheduler, workers, device)
     raise ValueError(f"executor {kind!r} is not allowed; one of serial, processes, batch, dask")

@@ -102,7 +102,7 @@ def test_world_footprint_of_the_bulk_density_rig():
 
 
 # ------------------------------------------------------------------ a worker killed mid-batch
-def _kill_when_busy(executor, name, killed, delay_s=3.0, limit_s=120.0):
+def _kill_when_busy(executor, name, killed, delay_s=1.0, limit_s=120.0):
     """Kill worker ``name`` (SIGKILL) once it has run a batch for ``delay_s``."""
     t_end = time.monotonic() + limit_s
     seen = None
@@ -114,17 +114,23 @@ def _kill_when_busy(executor, name, killed, delay_s=3.0, limit_s=120.0):
             seen = seen or time.monotonic()
             if time.monotonic() - seen >= delay_s:
                 pid = executor.client.run(os.getpid, workers=[address])[address]
-                killed.update(pid=pid, key=str(busy[0]), address=address)
+                killed.update(pid=pid, key=str(busy[0]), address=address, time=time.time())
                 os.kill(pid, signal.SIGKILL)
                 return
         time.sleep(0.2)
 
 
 def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path):
+    """Two pinned worker processes run the tiny bulk-density stage (2 runs, one batch in two
+    parts); worker gpu-1 is SIGKILLed 1 s into its part: Dask runs the part again in another
+    process, gpu-1's Nanny restarts it with its CUDA_VISIBLE_DEVICES, and the ledger has every
+    run once, with the serial run's KPIs."""
     campaign_file, reference, _ = serial_reference
     with Ledger(reference) as ledger:
         ref_runs = {(r.params["density"], r.seed): r.kpis["bulk_density"] for r in ledger.runs()}
     executor = DaskExecutor(cards=["0", "1"])       # one pinned worker process per "card", device cpu
+    # as if each card held one world of 96 bodies of 1000 B: the stage's batch of 2 goes as 2 tasks
+    executor.bytes_per_body, executor.free_bytes = 1000.0, 1.5 * 96 * 1000 / 0.8
     directory = tmp_path / "dir"
     campaign = open_directory(directory, campaign_file)
     killed = {}
@@ -136,7 +142,7 @@ def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path):
         assert sorted(visible.values()) == ["0", "1"] and executor.slots == 2
         killer.start()
         with Ledger(directory) as ledger:
-            decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=1)))
+            decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=2)))
             runs = ledger.runs()
             counts = ledger.counts()
         killer.join(timeout=1)
@@ -144,6 +150,7 @@ def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path):
         # the killed worker's batch ran again in another process; the restarted worker is on its card again
         label = killed["key"].removeprefix("batch-")
         assert executor.ran_on[label]["pid"] != killed["pid"]
+        assert executor.ran_on[label]["start"] > killed["time"]                # run again, after the kill
         assert killed["pid"] == pinned["gpu-1"]
         executor.client.wait_for_workers(2, timeout=60)
         workers = executor.client.scheduler_info()["workers"]
@@ -155,6 +162,8 @@ def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path):
     # the ledger: every run recorded once, none lost, KPIs those of the serial run
     assert counts == dict(done=2, failed=0, running=0, left=0, completions=2)
     assert [(r.status, r.attempts, r.completions) for r in runs] == [("done", 1, 1)] * 2
+    assert len({r.batch for r in runs}) == 1                                   # one batch, its 2 parts joined
+    assert sorted(executor.ran_on) == [f"{runs[0].batch}.0", f"{runs[0].batch}.1"]
     assert {(r.params["density"], r.seed): r.kpis["bulk_density"] for r in runs} == ref_runs
     assert len(decision["pellet"]["iterations"]) == 2
 
