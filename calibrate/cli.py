@@ -46,8 +46,8 @@ def _execution_options(func):
         click.option("--device", default=None, help="cpu, cuda (each worker its own card) or cuda:N."),
         click.option("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler address (executor dask)."),
         click.option("--gpus", default=None, metavar="all|N",
-                     help="Executor dask: one local worker per GPU of this host (all, or the first N), each pinned "
-                          "to its card; the batch is then 0 (each group's runs split evenly over the cards, parts "
+                     help="One local Dask worker per GPU of this host (all, or the first N), each pinned to its "
+                          "card (the executor is then dask, the device cuda); the batch is then 0 (each group's runs split evenly over the cards, parts "
                           "that fit a card) unless --batch is given."),
         click.option("--timeout", "timeout_s", type=click.FloatRange(min=0, min_open=True), default=None,
                      help="Wall limit of one batch, s (processes, dask)."),
@@ -70,11 +70,13 @@ class _Session:
         from .ledger import Ledger
         from .provenance import attach_log, open_directory
         from .runner import Progress, Settings
+        from .executors import GpuError, make_executor, select_gpus
         from .stages import Context, with_experiments
 
-        from .executors import GpuError, select_gpus
-
         if gpus is not None:  # before the directory is made: a host without the GPUs asked for
+            if executor not in (None, "dask"):
+                raise click.ClickException(f"--gpus {gpus} needs --executor dask (one Dask worker per GPU), "
+                                           f"not {executor!r}")
             try:
                 select_gpus(gpus)
             except GpuError as exc:
@@ -87,13 +89,14 @@ class _Session:
         log.info("command: %s", click.get_current_context().command_path)
         campaign = with_experiments(campaign, directory)
         ex = campaign.execution
-        kind = executor or ex.executor
         gpus = gpus if gpus is not None else ex.gpus
-        self.device = "cuda" if gpus is not None else device or ex.device
-        batch = (0 if gpus is not None else ex.batch) if batch is None else batch
-        from .executors import make_executor
-
+        kind = executor or ("dask" if gpus is not None else ex.executor)
         try:
+            if gpus is not None and device not in (None, "cuda"):
+                raise GpuError(f"--gpus {gpus} pins every worker to its card (cuda:0 inside it); --device {device} "
+                               "is not allowed with it: leave --device out or give cuda")
+            self.device = "cuda" if gpus is not None else device or ex.device
+            batch = (0 if gpus is not None else ex.batch) if batch is None else batch
             executor_object = make_executor(kind, workers=ex.workers if workers is None else workers, device=self.device,
                                             scheduler=scheduler or ex.scheduler, gpus=gpus)
         except GpuError as exc:

@@ -634,7 +634,7 @@ def make_executor(kind: str, *, workers: int = 0, device: str = "cpu", scheduler
                 if gpus is not None:
                     raise
                 raise GpuError(f"--device cuda with --executor dask and no --scheduler starts one worker per GPU, "
-                               f"as --gpus all: {str(exc).split(': ', 1)[1]}") from None
+                               f"as --gpus all: {str(exc).split(': ', 1)[1].replace('leave --gpus out', 'give --device cpu')}") from None
             return DaskExecutor(device="cuda", cards=cards)
         return DaskExecutor(scheduler, workers, device)
     raise ValueError(f"executor {kind!r} is not allowed; one of serial, processes, batch, dask")

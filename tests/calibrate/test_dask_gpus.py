@@ -37,6 +37,20 @@ def test_gpus_on_a_host_without_gpus_is_a_clear_error(tmp_path, value):
     assert not (tmp_path / "dir").exists()          # refused before the campaign directory is made
 
 
+@pytest.mark.skipif(bool(cuda_cards()), reason="this host has CUDA GPUs")
+def test_gpus_with_another_executor_or_dask_cuda_on_a_host_without_gpus(tmp_path):
+    campaign = tiny_campaign(tmp_path, executor="dask")
+    other = CliRunner().invoke(main, ["bulk-density", str(tmp_path / "a"), "--campaign", str(campaign),
+                                      "--gpus", "all", "--executor", "processes", "--no-progress"])
+    assert other.exit_code == 1 and not (tmp_path / "a").exists()
+    assert "--gpus all needs --executor dask (one Dask worker per GPU), not 'processes'" in other.output
+    cuda = CliRunner().invoke(main, ["bulk-density", str(tmp_path / "b"), "--campaign", str(campaign),
+                                     "--device", "cuda", "--no-progress"])
+    assert cuda.exit_code == 1
+    assert ("--device cuda with --executor dask and no --scheduler starts one worker per GPU, as --gpus all: "
+            "this host has no CUDA GPU (no driver or no card found); give --device cpu to run on the CPU") in cuda.output
+
+
 def test_gpus_values_against_a_list_of_cards():
     cards = ["0", "1", "2", "3"]
     assert select_gpus("all", cards) == cards
