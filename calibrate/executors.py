@@ -12,7 +12,9 @@ results); it knows nothing of the ledger.
 - :class:`ProcessExecutor`: one spawned worker process per slot (Warp's CPU kernels use one
   core: one process per core); a batch past its wall limit is killed and its runs fail.
 - :class:`DaskExecutor`: one task per batch on a ``dask.distributed`` cluster (a
-  LocalCluster by default, or an existing scheduler's address).
+  LocalCluster by default, or an existing scheduler's address); with ``cards``
+  (:func:`select_gpus`, ``--gpus``) a local cluster of one worker process per GPU, pinned to
+  it by ``CUDA_VISIBLE_DEVICES``, batches split to fit a card (:func:`gpu_batch_size`).
 """
 
 from __future__ import annotations
@@ -406,12 +408,13 @@ def world_footprint(rig_name: str, params: dict, coarse: float, scene: str | Non
                 bytes_per_body=PACKED_GROWTH * nbytes / max(1, bodies))
 
 
-def _gpu_memory() -> dict:
-    """In a worker: its card's free and total bytes as Warp sees them (its context made)."""
+def _gpu_memory(device: str = "cuda") -> dict:
+    """In a worker: the free and total bytes of its card (``device`` as the campaign names
+    it, :func:`resolve_device`) as Warp sees them, its context made."""
     import warp as wp
 
     wp.init()
-    device = wp.get_device(resolve_device("cuda"))
+    device = wp.get_device(resolve_device(device))
     return dict(device=str(device), name=getattr(device, "name", ""), free=int(device.free_memory),
                 total=int(device.total_memory), visible=os.environ.get("CUDA_VISIBLE_DEVICES"))
 
@@ -515,7 +518,7 @@ class DaskExecutor:
 
     def _measure_cards(self):
         try:
-            self.cards = self.client.run(_gpu_memory)
+            self.cards = self.client.run(_gpu_memory, self.device)
         except Exception as exc:  # a worker without CUDA: batches go unsplit
             log.warning("could not measure the workers' GPUs (%s: %s); batches are not sized to them",
                         type(exc).__name__, exc)
