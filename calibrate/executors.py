@@ -444,6 +444,14 @@ def pinned_cluster(cards, **scheduler_options):
     return SpecCluster(workers=workers, scheduler=scheduler, silence_logs=logging.WARNING)
 
 
+def _workers(client) -> dict:
+    """Every worker of the client's cluster (some versions of ``scheduler_info`` list 5 unless asked for all)."""
+    try:
+        return client.scheduler_info(n_workers=-1)["workers"]
+    except TypeError:  # before the n_workers argument: all of them
+        return client.scheduler_info()["workers"]
+
+
 @dataclass
 class _Job:
     work: BatchWork
@@ -504,8 +512,7 @@ class DaskExecutor:
             self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes,
                                          dashboard_address=None)
             self.client = Client(self._cluster)
-        info = self.client.scheduler_info()
-        self.slots = max(1, sum(w.get("nthreads", 1) for w in info["workers"].values()))
+        self.slots = max(1, sum(w.get("nthreads", 1) for w in _workers(self.client).values()))
         self.device = device
         self.bytes_per_body = bytes_per_body
         self.cards = {}          # worker address -> _gpu_memory() of its card
