@@ -134,50 +134,62 @@ def _kill_when_busy(executor, name, killed, delay_s=1.0, limit_s=120.0):
         time.sleep(0.2)
 
 
-def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path):
-    """Two pinned worker processes run the tiny bulk-density stage (2 runs, one batch in two
-    parts); worker gpu-1 is SIGKILLed 1 s into its part: Dask runs the part again in another
-    process, gpu-1's Nanny restarts it with its CUDA_VISIBLE_DEVICES, and the ledger has every
-    run once, with the serial run's KPIs."""
+@pytest.mark.parametrize("cluster", ["pinned", "local"])
+def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path, cluster):
+    """Two worker processes run the tiny bulk-density stage (2 runs): ``pinned``, one per
+    "card" (CUDA_VISIBLE_DEVICES 0 and 1, the --gpus cluster; device cpu), the stage's one batch
+    in two parts; ``local``, a CPU LocalCluster, two batches. The second worker is SIGKILLed 1 s
+    into its batch: Dask runs that batch again in another process, the worker's Nanny restarts
+    it (pinned: on its card), and the ledger has every run once, with the serial run's KPIs."""
     campaign_file, reference, _ = serial_reference
     with Ledger(reference) as ledger:
         ref_runs = {(r.params["density"], r.seed): r.kpis["bulk_density"] for r in ledger.runs()}
-    executor = DaskExecutor(cards=["0", "1"])       # one pinned worker process per "card", device cpu
-    # as if each card held one world of 96 bodies of 1000 B: the stage's batch of 2 goes as 2 tasks
-    executor.bytes_per_body, executor.free_bytes = 1000.0, 1.5 * 96 * 1000 / 0.8
+    if cluster == "pinned":
+        executor, victim, batch = DaskExecutor(cards=["0", "1"]), "gpu-1", 2
+        # as if a card held one world of 96 bodies of 1000 B: the stage's batch of 2 goes as 2 tasks
+        executor.bytes_per_body, executor.free_bytes = 1000.0, 1.5 * 96 * 1000 / 0.8
+    else:
+        executor, victim, batch = DaskExecutor(workers=2), 1, 1
     directory = tmp_path / "dir"
     campaign = open_directory(directory, campaign_file)
     killed = {}
-    killer = threading.Thread(target=_kill_when_busy, args=(executor, "gpu-1", killed), daemon=True)
+    killer = threading.Thread(target=_kill_when_busy, args=(executor, victim, killed), daemon=True)
     try:
         pids = executor.client.run(os.getpid)
-        pinned = {w["name"]: pids[a] for a, w in executor.client.scheduler_info()["workers"].items()}
-        visible = executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"))
-        assert sorted(visible.values()) == ["0", "1"] and executor.slots == 2
+        first = {w["name"]: pids[a] for a, w in executor.client.scheduler_info()["workers"].items()}
+        assert executor.slots == 2 and len(first) == 2
+        if cluster == "pinned":
+            visible = executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"))
+            assert sorted(visible.values()) == ["0", "1"]
         killer.start()
         with Ledger(directory) as ledger:
-            decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=2)))
+            decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=batch)))
             runs = ledger.runs()
             counts = ledger.counts()
         killer.join(timeout=1)
-        assert killed, "no batch was seen running on worker gpu-1"
-        # the killed worker's batch ran again in another process; the restarted worker is on its card again
+        assert killed, f"no batch was seen running on worker {victim}"
+        assert killed["pid"] == first[victim]
+        # the killed worker's batch ran again in another process, after the kill
         label = killed["key"].removeprefix("batch-")
         assert executor.ran_on[label]["pid"] != killed["pid"]
-        assert executor.ran_on[label]["start"] > killed["time"]                # run again, after the kill
-        assert killed["pid"] == pinned["gpu-1"]
+        assert executor.ran_on[label]["start"] > killed["time"]
+        # the worker restarted by its Nanny (pinned: on its card again)
         executor.client.wait_for_workers(2, timeout=60)
         workers = executor.client.scheduler_info()["workers"]
-        address = next(a for a, w in workers.items() if w["name"] == "gpu-1")
-        assert executor.client.run(os.getpid, workers=[address])[address] != killed["pid"]   # its Nanny restarted it
-        assert executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"), workers=[address]) == {address: "1"}
+        address = next(a for a, w in workers.items() if w["name"] == victim)
+        assert executor.client.run(os.getpid, workers=[address])[address] != killed["pid"]
+        if cluster == "pinned":
+            assert executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"), workers=[address]) == {address: "1"}
     finally:
         executor.close()
     # the ledger: every run recorded once, none lost, KPIs those of the serial run
     assert counts == dict(done=2, failed=0, running=0, left=0, completions=2)
     assert [(r.status, r.attempts, r.completions) for r in runs] == [("done", 1, 1)] * 2
-    assert len({r.batch for r in runs}) == 1                                   # one batch, its 2 parts joined
-    assert sorted(executor.ran_on) == [f"{runs[0].batch}.0", f"{runs[0].batch}.1"]
+    batches = sorted({r.batch for r in runs})
+    if cluster == "pinned":                                    # one batch, its 2 parts joined
+        assert len(batches) == 1 and sorted(executor.ran_on) == [f"{batches[0]}.0", f"{batches[0]}.1"]
+    else:
+        assert len(batches) == 2 and sorted(executor.ran_on) == batches
     assert {(r.params["density"], r.seed): r.kpis["bulk_density"] for r in runs} == ref_runs
     assert len(decision["pellet"]["iterations"]) == 2
 
