@@ -542,8 +542,14 @@ class DaskExecutor:
         key = (work.rig, work.coarse, work.scene, values.get("material"))
         if key not in self._footprints:
             # ahead of the batches queued on the workers (a build, seconds)
-            self._footprints[key] = self.client.submit(world_footprint, work.rig, values, work.coarse, work.scene,
-                                                       pure=False, priority=100).result()
+            fp = self.client.submit(world_footprint, work.rig, values, work.coarse, work.scene, pure=False,
+                                    priority=100).result()
+            self._footprints[key] = fp
+            per_world = fp["bodies"] * (self.bytes_per_body or fp["bytes_per_body"])
+            log.info("%s x%g %s: %d bodies a world, %.1f MB a world estimated (%d B as built x %g); "
+                     "%s worlds fit the smallest card", work.rig, work.coarse, values.get("material") or "", fp["bodies"],
+                     per_world / 1e6, fp["bytes"], PACKED_GROWTH,
+                     "?" if self.free_bytes is None else int(GPU_HEADROOM * self.free_bytes // max(per_world, 1)))
         return self._footprints[key]
 
     def parts(self, work: BatchWork) -> list:
