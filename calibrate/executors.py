@@ -434,11 +434,16 @@ def pinned_cluster(cards, **scheduler_options):
     """A local Dask cluster of one worker process per card of ``cards`` (one thread each),
     the worker's ``CUDA_VISIBLE_DEVICES`` its card alone, so that ``cuda:0`` inside it is its
     card; its Nanny sets it before the worker starts (and again when it restarts a worker
-    that died), so before Warp makes a CUDA context."""
+    that died), so before Warp makes a CUDA context. The workers share the host's memory
+    equally (a worker past 95% of its share is restarted by its Nanny, its batch run again)."""
     from dask.distributed import Nanny, Scheduler, SpecCluster
+    from distributed.system import MEMORY_LIMIT
 
-    workers = {f"gpu-{i}": {"cls": Nanny, "options": {"nthreads": 1, "env": {"CUDA_VISIBLE_DEVICES": str(card),
-                                                                              DEVICE_ENV: "cuda:0"}}}
+    # the host's memory shared by the workers (a Nanny's "auto" would give a 1-thread worker
+    # its share of the cores, 1/16 of the memory on a 16-core host, and kill it past that)
+    memory = int(MEMORY_LIMIT // max(1, len(cards)))
+    workers = {f"gpu-{i}": {"cls": Nanny, "options": {"nthreads": 1, "memory_limit": memory,
+                                                      "env": {"CUDA_VISIBLE_DEVICES": str(card), DEVICE_ENV: "cuda:0"}}}
                for i, card in enumerate(cards)}
     scheduler = {"cls": Scheduler, "options": dict(dict(dashboard_address=None), **scheduler_options)}
     return SpecCluster(workers=workers, scheduler=scheduler, silence_logs=logging.WARNING)
