@@ -32,7 +32,8 @@ from multiprocessing.connection import wait as _wait_connections
 log = logging.getLogger(__name__)
 
 #: Environment variable naming a worker's own device (e.g. ``cuda:1``) when the campaign's
-#: device is ``cuda``; each Dask worker of a GPU LocalCluster gets its own.
+#: device is ``cuda`` (default ``cuda:0``); a worker of :func:`pinned_cluster` sees its card
+#: alone (``CUDA_VISIBLE_DEVICES``) and has ``cuda:0`` here.
 DEVICE_ENV = "SEGCAL_DEVICE"
 
 #: Seconds past a batch's wall limit after which a worker process (or Dask task) that has not
