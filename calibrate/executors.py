@@ -79,7 +79,7 @@ def _failed(work: BatchWork, error: str, device: str | None = None) -> list[dict
 def execute_batch(work: BatchWork) -> list[dict]:
     """Simulate one batch; one dict per run (``run_id``, ``status``, ``rig_status``,
     ``warnings``, ``kpis``, ``error``, ``wall_s``, ``sim_time``, ``steps``, ``n_particles``,
-    ``device``).
+    ``device``: the device and the engine's precision, e.g. ``"cuda:0 float32"``).
 
     ``status`` is ``"ok"`` when the world's KPIs were measured, also for a rig status
     ``"suspect"`` (a stage hit its time cap; ``warnings`` says which), else ``"failed"``.
@@ -96,6 +96,9 @@ def execute_batch(work: BatchWork) -> list[dict]:
         results = run_batch(rig, params, device=device, coarse=work.coarse, scene=work.scene,
                             wall_limit_s=work.timeout_s)
         wall = time.perf_counter() - t0
+        from dem.precision import PRECISION
+
+        device_label = f"{device} {PRECISION}"  # the ledger's device column: where and in which precision
     except Exception as exc:  # a batch that raised: its runs fail, the campaign goes on
         log.warning("batch %s raised: %s", work.label, exc)
         return _failed(work, f"{type(exc).__name__}: {exc}\n{traceback.format_exc(limit=4)}", device)
@@ -109,7 +112,7 @@ def execute_batch(work: BatchWork) -> list[dict]:
                         wall_s=float(res.wall_s) if res.wall_s is not None else wall,
                         sim_time=None if res.sim_time is None else float(res.sim_time),
                         steps=None if res.steps is None else int(res.steps),
-                        n_particles=None if res.n_particles is None else int(res.n_particles), device=device))
+                        n_particles=None if res.n_particles is None else int(res.n_particles), device=device_label))
     return out
 
 

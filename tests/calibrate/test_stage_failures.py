@@ -39,6 +39,9 @@ def test_an_in_process_batch_past_its_wall_limit_fails_its_worlds_where_they_sto
     assert all(r["status"] == "failed" and r["error"] == "timed out after 0.05 s" for r in out)
     # stopped where it stood: simulated some steps, far from a finished fill
     assert all(0.0 < r["sim_time"] < 1.0 for r in out)
+    from dem.precision import PRECISION
+
+    assert all(r["device"] == f"cpu {PRECISION}" for r in out)      # where and in which precision, for the ledger
 
 
 def test_the_same_run_asked_for_twice_is_executed_once(tmp_path):
