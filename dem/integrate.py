@@ -29,22 +29,28 @@ def _rotate_about(q: quat, L_b: vec3, axis: int, angle: real):
     return q * r, wp.quat_rotate_inv(r, L_b)
 
 
+@wp.func(inline=True)
+def isotropic_orientation(q: quat, w: vec3, dt: real):
+    """Orientation after dt of an isotropic body (a sphere) turning at w: the exact rotation
+    by w dt (series for sin and cos of small angles)."""
+    h = real(0.5) * dt
+    a2 = wp.dot(w, w) * h * h  # (half angle)^2
+    c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
+    s = h * (real(1.0) - a2 * (real(0.16666666666666666) - a2 * real(0.008333333333333333)))
+    if a2 > real(1e-4):
+        a = wp.sqrt(a2)
+        c = wp.cos(a)
+        s = wp.sin(a) * h / a
+    return wp.normalize(quat(w[0] * s, w[1] * s, w[2] * s, c) * q)
+
+
 @wp.func
 def advance_orientation(q: quat, L: vec3, inv_i: vec3, dt: real):
     """Orientation after dt of a free body with angular momentum L (world frame);
     returns (q_new, omega_new in the world frame)."""
     if inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]:
-        # isotropic body: exact rotation by w dt (series for sin and cos of small angles)
         w = L * inv_i[0]
-        h = real(0.5) * dt
-        a2 = wp.dot(w, w) * h * h  # (half angle)^2
-        c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
-        s = h * (real(1.0) - a2 * (real(0.16666666666666666) - a2 * real(0.008333333333333333)))
-        if a2 > real(1e-4):
-            a = wp.sqrt(a2)
-            c = wp.cos(a)
-            s = wp.sin(a) * h / a
-        return wp.normalize(quat(w[0] * s, w[1] * s, w[2] * s, c) * q), w
+        return isotropic_orientation(q, w, dt), w
     L_b = wp.quat_rotate_inv(q, L)
     h = real(0.5) * dt
     q, L_b = _rotate_about(q, L_b, 0, L_b[0] * inv_i[0] * h)
@@ -67,6 +73,25 @@ def _outside(x: vec3, lo: vec3, hi: vec3):
     return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
 
 
+BLOCK = 32  # bodies per block of advance_bodies' two passes
+_BLOCK = wp.constant(BLOCK)
+
+
+@wp.func(inline=True)
+def _nonfinite3(x: vec3, v: vec3, w: vec3):
+    """Whether a component of x, v or w is NaN or infinite, without a branch per component: a
+    finite a gives a * 0 = +-0, an infinite or NaN one NaN, and a sum of signed zeros is zero."""
+    z = x * real(0.0) + v * real(0.0) + w * real(0.0)
+    return z[0] + z[1] + z[2] != real(0.0)
+
+
+@wp.func(inline=True)
+def _single_sphere(n_s: int, inv_i: vec3):
+    """A body of one sphere with isotropic inertia: the builder puts the sphere at the centre
+    of mass (offset 0), so the sphere is at the body's position and w = L / I."""
+    return n_s == 1 and inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]
+
+
 @wp.kernel
 def advance_bodies(
     bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
@@ -76,42 +101,62 @@ def advance_bodies(
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
     drift by dt, place the spheres, remove bodies outside their world's domain and
     record the lowest non-finite body. Bodies tid*chunk ... (chunks amortise the
-    CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied."""
+    CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied.
+
+    Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
+    body's position (no rotation of an offset) and their orientation is advanced in a second
+    pass over each block of ``BLOCK`` bodies. The split changes no result (the same
+    operations on the same values); it lets the CPU overlap the square root and division of
+    the quaternion's normalisation across bodies, which one long loop body does not."""
     first = wp.tid() * chunk
-    for b in range(first, wp.min(first + chunk, n_bodies)):
-        s0 = bo.sphere_start[b]
-        s1 = s0 + bo.sphere_count[b]
-        if kin.body_active[b] == 0 or frozen[bo.world[b]] != 0:
-            out.body_x[b] = kin.body_x[b]
-            out.body_q[b] = kin.body_q[b]
-            out.body_v[b] = kin.body_v[b]
-            out.body_L[b] = kin.body_L[b]
-            out.body_w[b] = kin.body_w[b]
-            out.body_active[b] = kin.body_active[b]
-            for s in range(s0, s1):
-                out.sphere_x[s] = kin.sphere_x[s]
-            continue
-        v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
-        x = kin.body_x[b] + v * dt
-        L = kin.body_L[b] + loads.t[b] * kick
-        q, w = advance_orientation(kin.body_q[b], L, bo.inv_inertia[b], dt)
-        out.body_x[b] = x
-        out.body_q[b] = q
-        out.body_v[b] = v
-        out.body_L[b] = L
-        out.body_w[b] = w
-        active = int(1)
-        if not (_finite3(x) and _finite3(v) and _finite3(w)):
-            wp.atomic_min(flags, FLAG_BAD_BODY, b)
-        world = bo.world[b]
-        if _outside(x, lo[world], hi[world]):
-            active = 0
-            wp.atomic_add(removed, world, 1)
-            flags[FLAG_REMOVED] = 1
-            flags[FLAG_REBUILD] = 1
-        out.body_active[b] = active
-        for s in range(s0, s1):
-            out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
+    end = wp.min(first + chunk, n_bodies)
+    for blk in range(first, end, _BLOCK):
+        blk_end = wp.min(blk + _BLOCK, end)
+        for b in range(blk, blk_end):
+            s0 = bo.sphere_start[b]
+            n_s = bo.sphere_count[b]
+            world = bo.world[b]
+            if kin.body_active[b] == 0 or frozen[world] != 0:
+                out.body_x[b] = kin.body_x[b]
+                out.body_q[b] = kin.body_q[b]
+                out.body_v[b] = kin.body_v[b]
+                out.body_L[b] = kin.body_L[b]
+                out.body_w[b] = kin.body_w[b]
+                out.body_active[b] = kin.body_active[b]
+                for s in range(s0, s0 + n_s):
+                    out.sphere_x[s] = kin.sphere_x[s]
+                continue
+            v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
+            x = kin.body_x[b] + v * dt
+            L = kin.body_L[b] + loads.t[b] * kick
+            inv_i = bo.inv_inertia[b]
+            w = L
+            if _single_sphere(n_s, inv_i):
+                w = L * inv_i[0]  # q: second pass
+                out.sphere_x[s0] = x
+            else:
+                q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
+                w = w_c
+                out.body_q[b] = q
+                for s in range(s0, s0 + n_s):
+                    out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
+            out.body_x[b] = x
+            out.body_v[b] = v
+            out.body_L[b] = L
+            out.body_w[b] = w
+            active = int(1)
+            if _nonfinite3(x, v, w):
+                wp.atomic_min(flags, FLAG_BAD_BODY, b)
+            if _outside(x, lo[world], hi[world]):
+                active = 0
+                wp.atomic_add(removed, world, 1)
+                flags[FLAG_REMOVED] = 1
+                flags[FLAG_REBUILD] = 1
+            out.body_active[b] = active
+        for b in range(blk, blk_end):
+            if kin.body_active[b] != 0 and frozen[bo.world[b]] == 0 and _single_sphere(bo.sphere_count[b],
+                                                                                        bo.inv_inertia[b]):
+                out.body_q[b] = isotropic_orientation(kin.body_q[b], out.body_w[b], dt)
 
 
 @wp.kernel

@@ -1,0 +1,73 @@
+"""Time of the step's main kernels alone, in ns per body (per sphere for the contact kernels).
+
+    PYTHONPATH=. python bench/kernel_times.py [--n 27000] [--settle 200] [--reps 50] [--rounds 5] [--worlds W]
+
+Builds the settle box of bench/settle_box.py, runs ``--settle`` eager steps (so that the pile
+has contacts), records the launches of one more step and replays each of ``advance_bodies``,
+``pair_forces``, ``wall_forces`` (and any kernel named with ``--kernel``) ``--reps`` times in a
+row; prints the best of ``--rounds`` rounds per kernel. The replays repeat the same launch on
+the same state (advance_bodies writes the same output again; the contact kernels add the same
+loads again), so the figures are each kernel's own cost on that configuration. Times are the
+process's CPU time (Warp runs CPU kernels on the calling thread), so that other jobs on a
+shared machine slow the figures less than they slow wall time (they still share caches).
+"""
+
+import argparse
+import time
+
+import warp as wp
+
+from settle_box import build
+
+from dem import launch as dem_launch
+from dem.simulation import Simulation
+from dem.solver import SolverOptions
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=27000)
+    ap.add_argument("--worlds", type=int, default=1)
+    ap.add_argument("--settle", type=int, default=200)
+    ap.add_argument("--reps", type=int, default=50)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--kernel", action="append", default=[])
+    args = ap.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    model, state = build(args.n, args.worlds, "cpu")
+    sim = Simulation(model, state, SolverOptions(dt=2e-5, graph_steps=0))
+    sim.advance(args.settle)
+    recorded = {}
+    old = dem_launch.LaunchCache.launch
+
+    def spy(self, kernel, dim, inputs, vary=None):
+        old(self, kernel, dim, inputs, vary)
+        key = (kernel.key, dim, self._signature(inputs, vary))
+        recorded.setdefault(kernel.key, self._cmds[key][0])
+
+    dem_launch.LaunchCache.launch = spy
+    try:
+        sim.advance(1)
+    finally:
+        dem_launch.LaunchCache.launch = old
+    per = {"advance_bodies": model.n_bodies, "pair_forces": model.n_spheres, "wall_forces": model.n_spheres}
+    names = ["advance_bodies", "pair_forces", "wall_forces"] + args.kernel
+    for name in names:
+        cmd = recorded.get(name)
+        if cmd is None:
+            print(f"{name}: not launched")
+            continue
+        best = float("inf")
+        for _ in range(args.rounds):
+            t0 = time.process_time()
+            for _ in range(args.reps):
+                cmd.launch()
+            wp.synchronize_device("cpu")
+            best = min(best, (time.process_time() - t0) / args.reps)
+        n = per.get(name, model.n_bodies)
+        print(f"KERNEL {name}: {1e6 * best:.1f} us per launch, {1e9 * best / n:.1f} ns per element (N={n})")
+
+
+if __name__ == "__main__":
+    main()
