@@ -85,10 +85,23 @@ def pair_forces(
             x_j = kin.sphere_x[j]
             r_j = sp.radius[j]
             d = x_i - x_j
-            dist = wp.length(d)
-            delta = r_i + r_j - dist
+            # most listed pairs are apart: tell them by the squared distance, without the square
+            # root, where that is certain (the margin 1e-10 dwarfs the round-off of both sides;
+            # the exact test below decides the rest, so no decision changes)
+            d2 = wp.dot(d, d)
+            r_ij = r_i + r_j
+            if d2 > r_ij * r_ij * real(1.0000000001):
+                xi_out[k] = zero
+                mr_out[k] = zero
+                continue
+            dist = wp.sqrt(d2)
+            delta = r_ij - dist
+            if delta <= real(0.0) or dist <= real(0.0):
+                xi_out[k] = zero
+                mr_out[k] = zero
+                continue
             bj = sp.body[j]
-            if delta <= real(0.0) or dist <= real(0.0) or kin.body_active[bj] == 0:
+            if kin.body_active[bj] == 0:
                 xi_out[k] = zero
                 mr_out[k] = zero
                 continue
