@@ -230,10 +230,16 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
 @wp.kernel
 def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
                            n_spheres: int, chunk: int):
+    # the squared distance settles the spheres that certainly moved less than half the skin
+    # (the margin 1e-10 dwarfs the round-off); the exact test decides the rest
+    sure = half_skin * half_skin * real(0.9999999999)
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
-        if wp.length(kin.sphere_x[i] - x_ref[i]) > half_skin:
-            flags[0] = 1
+        d = kin.sphere_x[i] - x_ref[i]
+        d2 = wp.dot(d, d)
+        if d2 >= sure:
+            if wp.sqrt(d2) > half_skin:
+                flags[0] = 1
 
 
 class PairList:
