@@ -73,7 +73,7 @@ def _outside(x: vec3, lo: vec3, hi: vec3):
     return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
 
 
-BLOCK = 32  # bodies per block of advance_bodies' two passes
+BLOCK = 32  # bodies per block of advance_bodies' two passes (at most 32: a uint32 mask marks them)
 _BLOCK = wp.constant(BLOCK)
 
 
@@ -112,6 +112,7 @@ def advance_bodies(
     end = wp.min(first + chunk, n_bodies)
     for blk in range(first, end, _BLOCK):
         blk_end = wp.min(blk + _BLOCK, end)
+        fast = wp.uint32(0)  # bit b - blk: body b takes the second pass
         for b in range(blk, blk_end):
             s0 = bo.sphere_start[b]
             n_s = bo.sphere_count[b]
@@ -134,6 +135,7 @@ def advance_bodies(
             if _single_sphere(n_s, inv_i):
                 w = L * inv_i[0]  # q: second pass
                 out.sphere_x[s0] = x
+                fast = fast | (wp.uint32(1) << wp.uint32(b - blk))
             else:
                 q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
                 w = w_c
@@ -154,8 +156,7 @@ def advance_bodies(
                 flags[FLAG_REBUILD] = 1
             out.body_active[b] = active
         for b in range(blk, blk_end):
-            if kin.body_active[b] != 0 and frozen[bo.world[b]] == 0 and _single_sphere(bo.sphere_count[b],
-                                                                                        bo.inv_inertia[b]):
+            if (fast >> wp.uint32(b - blk)) & wp.uint32(1) != wp.uint32(0):
                 out.body_q[b] = isotropic_orientation(kin.body_q[b], out.body_w[b], dt)
 
 
