@@ -12,7 +12,10 @@
 # to those cores with taskset (default: no pinning; on a machine shared with other jobs, pinning
 # can leave one of them on a busy core). LIGGGHTS is run again and again while segcal runs, so that
 # both cores stay busy all the time; its figure is the median of the runs that ended while
-# segcal was running. Work files go to WORK (default: a temporary directory).
+# segcal was running. Work files go to WORK (default: a temporary directory). On a machine shared
+# with other jobs it also prints a CPU-time ratio: each code's particle-steps per second of the CPU
+# time it got (segcal: process time of the measured loop; LIGGGHTS: its loop time times its CPU
+# share, from /usr/bin/time), which time-sharing with other jobs disturbs less than wall time.
 set -euo pipefail
 
 N=${1:-27000}
@@ -40,12 +43,16 @@ PYTHONPATH=$ROOT "${PIN_A[@]}" "$PYTHON" "$ROOT/bench/settle_box.py" --device cp
 SEG=$!
 runs=0
 : > liggghts_loops.txt
+: > liggghts_cpu.txt
 while kill -0 "$SEG" 2> /dev/null; do
     runs=$((runs + 1))
-    "${PIN_B[@]}" liggghts -var datafile init.data -var steps "$STEPS" -in "$PEERS/settle-box.in" \
-        -log "liggghts_$runs.log" -echo none > "liggghts_$runs.out" 2>&1
+    /usr/bin/time -f "%e %U %S" -o "liggghts_$runs.time" "${PIN_B[@]}" liggghts -var datafile init.data \
+        -var steps "$STEPS" -in "$PEERS/settle-box.in" -log "liggghts_$runs.log" -echo none > "liggghts_$runs.out" 2>&1
     if kill -0 "$SEG" 2> /dev/null; then  # ended while segcal still ran: a side-by-side figure
         grep "^Loop time" "liggghts_$runs.log" | awk '{print $4}' >> liggghts_loops.txt
+        # the loop's CPU time: its wall time times the process's CPU share (user + sys over elapsed)
+        loop=$(grep "^Loop time" "liggghts_$runs.log" | awk '{print $4}')
+        awk -v loop="$loop" '{print loop * ($2 + $3) / $1}' "liggghts_$runs.time" >> liggghts_cpu.txt
     fi
 done
 wait "$SEG"
@@ -55,11 +62,14 @@ SEG_PSPS=$(sed -n 's/.* psps=\([^ ]*\).*/\1/p' <<< "$BENCH")
 if [ ! -s liggghts_loops.txt ]; then
     # segcal finished first: the first LIGGGHTS run overlapped it for most of its time
     grep "^Loop time" liggghts_1.log | awk '{print $4}' >> liggghts_loops.txt
+    loop=$(grep "^Loop time" liggghts_1.log | awk '{print $4}')
+    awk -v loop="$loop" '{print loop * ($2 + $3) / $1}' liggghts_1.time >> liggghts_cpu.txt
 fi
+SEG_CPU_PSPS=$(sed -n 's/.* cpu_psps=\([^ ]*\).*/\1/p' <<< "$BENCH")
 awk '$1 == "Step" {f=1; next} /^Loop time/{f=0} f && NF == 7 {last=$0} END{split(last, c);
      printf "LIGGGHTS step %s: ke %s J (translation) + %s J (rotation), contacts per particle %s\n", c[1], c[3], c[4], c[6]}' \
     liggghts_1.log
-python3 - "$N" "$STEPS" "$SEG_PSPS" liggghts_loops.txt <<'EOF'
+python3 - "$N" "$STEPS" "$SEG_PSPS" liggghts_loops.txt "$SEG_CPU_PSPS" liggghts_cpu.txt <<'EOF'
 import statistics, sys
 n, steps, seg = int(sys.argv[1]), int(sys.argv[2]), float(sys.argv[3])
 loops = [float(x) for x in open(sys.argv[4]).read().split()]
@@ -67,6 +77,11 @@ lig = [n * steps / t for t in loops]
 med = statistics.median(lig)
 print(f"LIGGGHTS psps={med:.3g} (median of {len(lig)} side-by-side runs: {', '.join(f'{p:.3g}' for p in lig)})")
 print(f"RATIO segcal/LIGGGHTS = {seg / med:.3f}  (segcal psps={seg:.3g}, N={n}, steps={steps})")
+if sys.argv[5]:  # per CPU second: what each process did while it ran (a shared machine)
+    lig_cpu = statistics.median([n * steps / t for t in open(sys.argv[6]).read().split() for t in [float(t)]])
+    seg_cpu = float(sys.argv[5])
+    print(f"CPU-TIME RATIO segcal/LIGGGHTS = {seg_cpu / lig_cpu:.3f}  (psps per CPU second: segcal {seg_cpu:.3g}, "
+          f"LIGGGHTS {lig_cpu:.3g})")
 EOF
 echo "load average after the runs: $(cut -d' ' -f1-3 /proc/loadavg)"
 echo "work files: $WORK"

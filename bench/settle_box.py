@@ -1,11 +1,14 @@
 """settle-box benchmark of design/benchmarks.md: N = n^3 spheres settling in a closed box.
 
     python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W] [--eager | --graph-steps K] [--profile]
+        [--clumps]
 
 Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
 launch=graph|eager us_per_step=... (float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the
 line says which). ``us_per_step`` is the wall time of a step averaged over the measured steps
-(host and device together; on the CPU they are the same thread). N need not be a cube: the
+(host and device together; on the CPU they are the same thread); ``cpu_s`` and ``cpu_psps`` use the
+process's CPU time instead of wall time (on a machine shared with other jobs, the time this process
+actually ran; the CPU device runs kernels on the calling thread). N need not be a cube: the
 first N sites of the smallest cubic lattice that holds them (a 70-body world, say).
 """
 
@@ -31,7 +34,10 @@ SPACING = 1.2 * D
 log = logging.getLogger("settle_box")
 
 
-def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None):
+DIMER = ([(-0.25, 0.0, 0.0), (0.25, 0.0, 0.0)], [0.25, 0.25])  # --clumps: two spheres of D/4, 1 D long
+
+
+def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None, clumps: bool = False):
     n = round(n_total ** (1.0 / 3.0))
     while n**3 < n_total:
         n += 1
@@ -39,6 +45,7 @@ def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None)
     b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
     mat = b.add_material(Material("sphere", 3985.0, 1e8, 0.25))
     wall = b.add_material(Material("wall", 3985.0, 1e8, 0.25))
+    dimer = b.add_template("dimer", *DIMER) if clumps else None
     idx = np.arange(n)
     g = np.stack(np.meshgrid(idx, idx, idx, indexing="ij"), -1).reshape(-1, 3)[:, ::-1]  # x fastest
     pos = ((g + 0.5) * SPACING)[:n_total]
@@ -49,7 +56,12 @@ def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None)
         b.set_interaction(mat, mat, Interaction(mu_s, mu_r, 0.42), world=world)
         b.set_interaction(mat, wall, Interaction(mu_s, mu_r, 0.42), world=world)
         vel = rng.uniform(-0.1, 0.1, size=(n_total, 3))
-        b.add_spheres(world, pos, 0.5 * D, mat, velocities=vel)
+        if clumps:
+            q = rng.normal(size=(n_total, 4))
+            q /= np.linalg.norm(q, axis=1)[:, None]
+            b.add_clumps(world, dimer, pos, np.full(n_total, D), mat, orientations=q, velocities=vel)
+        else:
+            b.add_spheres(world, pos, 0.5 * D, mat, velocities=vel)
         for axis in range(3):
             for side in (0, 1):
                 p = np.zeros(3)
@@ -71,6 +83,8 @@ def main():
     ap.add_argument("--profile", action="store_true",
                     help="time every kernel and stage of the measured steps (bench/stage_timer.py) and log a table")
     ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
+    ap.add_argument("--clumps", action="store_true",
+                    help="clump case: every body a dimer of two spheres of D/4 (N bodies, 2 N spheres; psps counts bodies)")
     ap.add_argument("--eager", action="store_true", help="eager stepping (SolverOptions.graph_steps=0)")
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph launch (default: all)")
     args = ap.parse_args()
@@ -81,7 +95,7 @@ def main():
     if args.vary_friction:
         rng = np.random.default_rng(7)
         frictions = list(zip(rng.uniform(0.2, 0.9, args.worlds), rng.uniform(0.0, 0.5, args.worlds)))
-    model, state = build(args.n, args.worlds, args.device, frictions=frictions)
+    model, state = build(args.n, args.worlds, args.device, frictions=frictions, clumps=args.clumps)
     graph_steps = 0 if args.eager or args.profile else args.graph_steps  # the timer wraps Python launches
     sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim, graph_steps=graph_steps))
     launch = "graph" if sim.solver.policy.captured else "eager"
@@ -89,10 +103,11 @@ def main():
     wp.synchronize_device(model.device)
     timer = StageTimer(model.device) if args.profile else contextlib.nullcontext()
     with timer:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         sim.advance(args.steps - args.warmup)
         wp.synchronize_device(model.device)
         wall = time.perf_counter() - t0
+        cpu = time.process_time() - c0
     if args.profile:
         log.warning("stage times over %d steps (%.2f s):\n%s", args.steps - args.warmup, wall,
                     timer.report(wall, args.steps - args.warmup))
@@ -100,11 +115,12 @@ def main():
     pairs, _ = contact_counts(sim)
     ke = kinetic_energy(model, sim.state) / args.worlds
     print(
-        f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'} device={args.device} N={args.n} "
+        f"BENCH case={'batched-worlds' if args.vary_friction else 'settle-box'}{'-dimers' if args.clumps else ''} device={args.device} N={args.n} "
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
         f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim} "
         f"launch={launch}{'' if graph_steps is None else f' graph_steps={graph_steps}'} "
-        f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f}"
+        f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f} cpu_s={cpu:.2f} "
+        f"cpu_psps={args.n * args.worlds * (args.steps - args.warmup) / cpu:.3g}"
     )
 
 
