@@ -51,6 +51,9 @@ def main():
         sim.advance(1)
     finally:
         dem_launch.LaunchCache.launch = old
+    pairs = sim.solver.pairs
+    listed = pairs.total
+    print(f"LIST {listed} listed pairs ({listed / model.n_spheres:.2f} per sphere)")
     per = {"advance_bodies": model.n_bodies, "pair_forces": model.n_spheres, "wall_forces": model.n_spheres,
            "_max_displacement_flag": model.n_spheres}
     names = ["advance_bodies", "pair_forces", "wall_forces", "_max_displacement_flag"] + args.kernel
