@@ -2,8 +2,8 @@
 
     PYTHONPATH=. python bench/kernel_times.py [--n 27000] [--settle 200] [--reps 50] [--rounds 5] [--worlds W]
 
-Builds the settle box of bench/settle_box.py, runs ``--settle`` eager steps (so that the pile
-has contacts), records the launches of one more step and replays each of ``advance_bodies``,
+Builds the settle box of bench/settle_box.py, runs ``--settle`` steps (so that the pile has
+contacts; captured), then two eager steps, records the launches of one more step and replays each of ``advance_bodies``,
 ``pair_forces``, ``wall_forces``, ``_max_displacement_flag`` (and any kernel named with ``--kernel``) ``--reps`` times in a
 row; prints the best of ``--rounds`` rounds per kernel. The replays repeat the same launch on
 the same state (advance_bodies writes the same output again; the contact kernels add the same
@@ -36,8 +36,10 @@ def main():
     wp.config.quiet = True
     wp.init()
     model, state = build(args.n, args.worlds, "cpu")
-    sim = Simulation(model, state, SolverOptions(dt=2e-5, graph_steps=0))
+    sim = Simulation(model, state, SolverOptions(dt=2e-5))  # settle in captured graphs (faster)
     sim.advance(args.settle)
+    sim = Simulation(model, sim.state, SolverOptions(dt=2e-5, graph_steps=0))  # eager: launches to record
+    sim.advance(2)
     recorded = {}
     old = dem_launch.LaunchCache.launch
 

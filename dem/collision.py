@@ -29,7 +29,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .layout import Kinematics, Spheres
 from .launch import LaunchCache
-from .precision import real, vec3
+from .precision import PRECISION, real, vec3
 
 log = logging.getLogger(__name__)
 
@@ -227,12 +227,15 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
+_STILL = wp.constant(real(1.0 - (1e-10 if PRECISION == "float64" else 1e-5)))  # as dem.contacts.ROUND_MARGIN
+
+
 @wp.kernel
 def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
                            n_spheres: int, chunk: int):
     # the squared distance settles the spheres that certainly moved less than half the skin
-    # (the margin 1e-10 dwarfs the round-off); the exact test decides the rest
-    sure = half_skin * half_skin * real(0.9999999999)
+    # (the margin dwarfs the round-off); the exact test decides the rest
+    sure = half_skin * half_skin * _STILL
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
         d = kin.sphere_x[i] - x_ref[i]

@@ -17,7 +17,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .contact_laws import ContactOptions, hertz_mindlin
 from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
-from .precision import real, vec3
+from .precision import PRECISION, real, vec3
 from .state import MAX_WALL_CONTACTS
 from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
                             closest_on_rect, closest_on_triangle, closest_on_tube)
@@ -25,6 +25,10 @@ from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RE
 MAXWC = wp.constant(MAX_WALL_CONTACTS)
 MAX_WALL_CANDIDATES = 8  # walls near one sphere kept in the wall list
 MAXCAND = wp.constant(MAX_WALL_CANDIDATES)
+# relative margin that dwarfs the round-off of a squared distance and a squared radius in
+# ``real``: a pair beyond it is apart for certain (dem.collision uses the same)
+ROUND_MARGIN = 1e-10 if PRECISION == "float64" else 1e-5
+_APART = wp.constant(real(1.0 + ROUND_MARGIN))
 
 
 @wp.kernel
@@ -86,11 +90,11 @@ def pair_forces(
             r_j = sp.radius[j]
             d = x_i - x_j
             # most listed pairs are apart: tell them by the squared distance, without the square
-            # root, where that is certain (the margin 1e-10 dwarfs the round-off of both sides;
-            # the exact test below decides the rest, so no decision changes)
+            # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
+            # exact test below decides the rest, so no decision changes)
             d2 = wp.dot(d, d)
             r_ij = r_i + r_j
-            if d2 > r_ij * r_ij * real(1.0000000001):
+            if d2 > r_ij * r_ij * _APART:
                 xi_out[k] = zero
                 mr_out[k] = zero
                 continue
