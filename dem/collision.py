@@ -29,7 +29,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .layout import Kinematics, Spheres
 from .launch import LaunchCache
-from .precision import real, vec3
+from .precision import PRECISION, real, vec3
 
 log = logging.getLogger(__name__)
 
@@ -227,13 +227,22 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
+_STILL = wp.constant(real(1.0 - (1e-10 if PRECISION == "float64" else 1e-5)))  # as dem.contacts.ROUND_MARGIN
+
+
 @wp.kernel
 def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
                            n_spheres: int, chunk: int):
+    # the squared distance settles the spheres that certainly moved less than half the skin
+    # (the margin dwarfs the round-off); the exact test decides the rest
+    sure = half_skin * half_skin * _STILL
     first = wp.tid() * chunk
     for i in range(first, wp.min(first + chunk, n_spheres)):
-        if wp.length(kin.sphere_x[i] - x_ref[i]) > half_skin:
-            flags[0] = 1
+        d = kin.sphere_x[i] - x_ref[i]
+        d2 = wp.dot(d, d)
+        if d2 >= sure:
+            if wp.sqrt(d2) > half_skin:
+                flags[0] = 1
 
 
 class PairList:
