@@ -209,6 +209,86 @@ def dark_gaps(y, sinter, *, sigma_px):
     return sinter & (y < GAP_FRACTION * level)
 
 
+def _smooth(values, sigma_px):
+    """Gaussian blur with a large ``sigma_px``, done on an image reduced to about sigma/4 px a pixel."""
+    height, width = values.shape
+    factor = max(1, int(sigma_px // 4))
+    small = cv2.resize(values, (max(1, width // factor), max(1, height // factor)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma_px / factor, borderType=cv2.BORDER_REPLICATE)
+    return cv2.resize(small, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def illumination_map(y, material, bright, *, sigma_px=None, min_share=0.02):
+    """Large-scale illumination of a mixture: the luma it would have if every particle were a pellet.
+
+    The pellet and sinter pixels away from their class borders (eroded by 2 px) estimate the
+    light: a pellet's luma as it is, a sinter pixel's divided by the global sinter/pellet
+    luma ratio. Both are averaged with Gaussian weights (``sigma_px``, default a sixth of
+    the shorter side) and divided by the weight, so segregated regions of either class
+    give the light where they are. Dividing the luma by it leaves pellets near 1 and sinter
+    near the ratio whatever the vignetting or side light. ``None`` when either class holds
+    less than ``min_share`` of the material (nothing to normalise by).
+
+    Parameters
+    ----------
+    y : ndarray of float32, shape (H, W)
+        Luma.
+    material : ndarray of bool
+    bright : ndarray of bool
+        A first pellet guess (e.g. the block threshold map's).
+    """
+    pellet = material & bright
+    sinter = material & ~bright
+    n = max(1, int(material.sum()))
+    if pellet.sum() < min_share * n or sinter.sum() < min_share * n:
+        return None
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))
+    core_p = cv2.erode(pellet.astype(np.uint8), disc) > 0
+    core_s = cv2.erode(sinter.astype(np.uint8), disc) > 0
+    if not core_p.any() or not core_s.any():
+        return None
+    ratio = float(np.median(y[core_s])) / max(float(np.median(y[core_p])), 1e-6)
+    core_s &= y > 0.6 * ratio * float(np.median(y[core_p]))  # dark gaps do not tell the light
+    if sigma_px is None:
+        sigma_px = max(16.0, min(y.shape) / 6)
+    weight = (core_p | core_s).astype(np.float32)
+    value = np.where(core_p, y, 0) + np.where(core_s, y / max(ratio, 1e-3), 0)
+    light = _smooth(value.astype(np.float32), sigma_px) / np.maximum(_smooth(weight, sigma_px), 1e-6)
+    fallback = float(np.median(y[core_p]))
+    light = np.where(_smooth(weight, sigma_px) > 1e-3, light, fallback)
+    return np.maximum(light, 1e-3).astype(np.float32)
+
+
+def edge_spread_px(y, pellet, sinter, material):
+    """Blur of a mixture photo, px: the Gaussian sigma of its pellet-sinter edges.
+
+    A step of height ``h`` blurred by a Gaussian of sigma ``s`` has a largest gradient of
+    ``h / (s sqrt(2 pi))``; ``h`` is the median pellet luma less the median sinter luma,
+    the gradient the 90th percentile of the Sobel gradient on the pixels next to both
+    classes, at least 3 px inside the material. Pixel size, JPEG and the particles' own
+    shading are included (generated photos: blur 0.7 -> 0.88, 1 -> 1.07, 1.5 -> 1.37,
+    2 -> 1.63). ``nan`` when there are fewer than 50 such pixels.
+    """
+    ring = cv2.getStructuringElement(cv2.MORPH_RECT, (3, 3))
+    border = (cv2.dilate(pellet.astype(np.uint8), ring) > 0) & (cv2.dilate(sinter.astype(np.uint8), ring) > 0)
+    border &= cv2.erode(material.astype(np.uint8), np.ones((7, 7), np.uint8)) > 0
+    if border.sum() < 50 or not pellet.any() or not sinter.any():
+        return float("nan")
+    y = np.asarray(y, np.float32)
+    gradient = np.hypot(cv2.Sobel(y, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(y, cv2.CV_32F, 0, 1, ksize=3)) / 8
+    step = float(np.median(y[pellet]) - np.median(y[sinter]))
+    g90 = float(np.percentile(gradient[border], 90))
+    return step / (np.sqrt(2 * np.pi) * g90) if g90 > 0 and step > 0 else float("nan")
+
+
+def rim_px(spread_px):
+    """Half width of the gap-pellet rim: the 5-95 % transition of a step blurred by
+    ``spread_px`` (1.645 sigma), rounded up, at least :data:`RIM_PX`."""
+    if not np.isfinite(spread_px):
+        return RIM_PX
+    return max(RIM_PX, int(np.ceil(1.645 * spread_px)))
+
+
 def segment_mixture(image, *, material=None, threshold=None, material_threshold=None, block_px=None, min_size=0):
     """Label pellets (bright), sinter (dark) and background.
 
@@ -258,6 +338,10 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
         elif not block_px >= 1:
             raise ValueError(f"block_px must be a positive number of pixels, got {block_px!r}")
         threshold = luma_threshold_map(y, material, block_px=int(block_px))
+        illumination = illumination_map(y, material, y > threshold)
+        if illumination is not None:
+            y = y / illumination
+            threshold = luma_threshold_map(y, material, block_px=int(block_px), min_contrast=0.25 / 0.9)
         log.debug("pellet/sinter luma threshold %.3f-%.3f", threshold.min(), threshold.max())
     elif not 0 < threshold < 1:
         raise ValueError(f"pellet/sinter threshold must lie in (0, 1), got {threshold!r}")
@@ -270,7 +354,9 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     sinter = labels == SINTER
     gaps = dark_gaps(y, sinter, sigma_px=max(8.0, min(y.shape) / 16))
     labels[gaps] = BACKGROUND
-    resolve_gap_rims(labels, y, gaps)
+    if gaps.any():
+        spread = edge_spread_px(y, labels == PELLET, sinter & ~gaps, material)
+        resolve_gap_rims(labels, y, gaps, radius_px=rim_px(spread))
     return labels
 
 
