@@ -19,13 +19,14 @@ from imaging.background import GREEN, METHODS, choose_method, replace_background
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
 from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, mixing_indices
-from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, is_grayscale, material_reasons,
-                             outline_contrast, outline_reasons)
+from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, blur_reasons, is_grayscale,
+                             material_reasons, outline_contrast, outline_reasons)
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
 from imaging.texture import floor_components
-from imaging.segment import BACKGROUND, PELLET, SINTER, luma, segment_material, segment_mixture
+from imaging.segment import (BACKGROUND, PELLET, SINTER, edge_spread_px, luma, segment_material,
+                             segment_mixture)
 from imaging.tiles import DEFAULT_MIN_OCCUPANCY, DEFAULT_TILE_MM, tile_fractions
 
 #: Pellets and sinter must differ by this much in mean luma to count as two components.
@@ -311,6 +312,9 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     reasons = material_reasons(labels != BACKGROUND)
     if seg.method == "texture":
         reasons += outline_reasons(seg.work, work_labels)
+    if seg.method != "exact":
+        reasons += blur_reasons(edge_spread_px(luma(seg.green), work_labels == PELLET, work_labels == SINTER,
+                                               seg.material))
     if is_grayscale(seg.work):
         reasons.append("grayscale image: pellets, sinter and background are told apart by colour as well as "
                        "brightness; measure a colour image")

@@ -48,6 +48,11 @@ SIGN_CHANGE_DEG = 3.0
 #: scatter, one particle diameter when given) (an object standing on the apex, taken for
 #: material).
 MAX_ABOVE_ROOF_SHARE = 0.02
+#: Largest edge spread (Gaussian sigma of the pellet-sinter edges, px at the working
+#: resolution, :func:`imaging.segment.edge_spread_px`) of a mixture photo for its RSD:
+#: generated photos give 0.88 at blur 0.7, 1.07 at blur 1, 1.37 at blur 1.5; at blur 1.5
+#: narrow gaps and particle rims can no longer be told from sinter (RSD off by up to 0.02).
+MAX_EDGE_SPREAD_PX = 1.25
 
 
 def material_reasons(material):
@@ -323,3 +328,20 @@ def outline_reasons(image, labels):
                        f"local lines, allowed {MAX_ROUGHNESS_PX:g}): background shapes were taken for material; "
                        "use a background plate or a screen")
     return reasons
+
+
+def blur_reasons(spread_px):
+    """Reasons (list of str) why a mixture photo is too blurred for tiles: its pellet-sinter
+    edges spread over more than :data:`MAX_EDGE_SPREAD_PX` (sigma, px).
+
+    Examples
+    --------
+    >>> from imaging.quality import blur_reasons
+    >>> blur_reasons(1.0), len(blur_reasons(1.4))
+    ([], 1)
+    """
+    if not np.isfinite(spread_px) or spread_px <= MAX_EDGE_SPREAD_PX:
+        return []
+    return [f"the photo is too blurred for tiles (pellet-sinter edges spread over sigma {spread_px:.2f} px at the "
+            f"working resolution, allowed {MAX_EDGE_SPREAD_PX:g}): narrow gaps and particle rims cannot be told "
+            "from sinter; focus the camera or take it closer"]
