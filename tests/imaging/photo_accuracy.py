@@ -6,6 +6,7 @@ Run from the repository root (about 3 minutes on one core)::
     python -m tests.imaging.photo_accuracy --rows     # and one line per image
     python -m tests.imaging.photo_accuracy --sweep    # objects touching the material, 640 images
     python -m tests.imaging.photo_accuracy --gaps     # RSD with shadowed gaps, screen and plate
+    python -m tests.imaging.photo_accuracy --gaps --no-gaps  # the same photos without gaps
     python -m tests.imaging.photo_accuracy --lighting # RSD with side light and vignetting, 12 seeds
 
 Every image is measured with the defaults (``background="auto"``, no plate, no ROI), as a
@@ -96,12 +97,12 @@ def sweep_cases(scene, kind):
                     yield (left, right), photo_like(sample, seed=300 + i + offset, **look)
 
 
-def gap_cases(scene, blur, quality):
-    """``--gaps``: mixtures seeds 0-11 with shadowed gaps, photo seed = seed + 40, no objects;
-    the clutter scene is measured with its plate."""
+def gap_cases(scene, blur, quality, gaps=True):
+    """``--gaps``: mixtures seeds 0-11 with shadowed gaps (``--gaps --no-gaps``: without),
+    photo seed = seed + 40, no objects; the clutter scene is measured with its plate."""
     for seed in range(12):
         photo = photo_like(mixture_image(seed=seed), background=scene, seed=seed + 40, blur=blur,
-                           jpeg_quality=quality, gaps=True)
+                           jpeg_quality=quality, gaps=gaps)
         yield (photo.truth["rsd_pellet"], photo.truth["rsd_sinter"]), photo
 
 
@@ -163,12 +164,14 @@ def rows():
     return out
 
 
-def gap_rows():
-    """Rows of ``--gaps``: RSD with shadowed gaps, green screen and clutter with plate."""
-    return [(f"RSD, shadowed gaps (blur {blur:g}, JPEG {quality}), "
+def gap_rows(gaps=True):
+    """Rows of ``--gaps``: RSD with shadowed gaps, green screen and clutter with plate; with
+    ``gaps=False`` the photo-like rows without gaps (blur 0.7, 1, 1.5)."""
+    settings = ((1.0, 75), (1.5, 60)) if gaps else ((0.7, 90), (1.0, 80), (1.5, 60))
+    return [(f"RSD, {'shadowed gaps' if gaps else 'photo-like'} (blur {blur:g}, JPEG {quality}), "
              f"{'green screen' if scene == 'green' else 'clutter + plate'}", "rsd",
-             lambda s=scene, b=blur, q=quality: gap_cases(s, b, q))
-            for blur, quality in ((1.0, 75), (1.5, 60)) for scene in ("green", "clutter")]
+             lambda s=scene, b=blur, q=quality: gap_cases(s, b, q, gaps))
+            for blur, quality in settings for scene in ("green", "clutter")]
 
 
 def lighting_rows():
@@ -197,6 +200,8 @@ def main(argv=None):
     parser.add_argument("--only", default="", help="only rows whose name contains this")
     parser.add_argument("--gaps", action="store_true",
                         help="RSD with shadowed gaps instead, green screen and clutter with plate (48 images)")
+    parser.add_argument("--no-gaps", action="store_true",
+                        help="with --gaps: the same photos without gaps, blur 0.7, 1 and 1.5 (72 images)")
     parser.add_argument("--lighting", action="store_true",
                         help="RSD per scene with and without gaps, side light and vignetting instead (192 images)")
     parser.add_argument("--sweep", action="store_true",
@@ -206,7 +211,7 @@ def main(argv=None):
     print("|---|---|---|---|---|---|---|---|---|")
     global GAP_PLATES
     GAP_PLATES = args.gaps
-    chosen = sweep_rows() if args.sweep else gap_rows() if args.gaps else lighting_rows() if args.lighting else rows()
+    chosen = sweep_rows() if args.sweep else gap_rows(not args.no_gaps) if args.gaps else lighting_rows() if args.lighting else rows()
     for name, kind, cases in chosen:
         if args.only not in name:
             continue
