@@ -12,7 +12,11 @@ occupancy too. In a photo a gap is a pixel darker than :data:`GAP_FRACTION` of t
 local sinter luma (the mean luma of the sinter pixels around it), so the rule follows
 uneven lighting; a flat-coloured screenshot has no such pixels. The blurred rim between
 a gap and a pellet passes through the sinter luma; its pixels go to the gap or the pellet,
-whichever they are closer to in luma, never to sinter (:func:`resolve_gap_rims`).
+whichever they are closer to in luma, never to sinter (:func:`resolve_gap_rims`), over a
+rim width that follows the photo's measured blur (:func:`edge_spread_px`, :func:`rim_px`).
+With the automatic threshold these decisions are made on the luma divided by the
+large-scale illumination (:func:`illumination_map`), so vignetting and side light do not
+move them.
 """
 
 from __future__ import annotations
