@@ -116,19 +116,26 @@ def test_world_footprint_of_the_bulk_density_rig():
 
 
 # ------------------------------------------------------------------ a worker killed mid-batch
-def _kill_when_busy(executor, name, killed, delay_s=1.0, limit_s=120.0):
-    """Kill worker ``name`` (SIGKILL) once it has run a batch for ``delay_s``."""
+def _kill_when_busy(executor, killed, delay_s=0.3, limit_s=120.0):
+    """Kill the first worker (SIGKILL) that has run a batch for ``delay_s`` (which worker the
+    scheduler gives a batch to is its choice); ``killed`` gets its name, pid and task."""
     t_end = time.monotonic() + limit_s
-    seen = None
+    seen = {}
     while time.monotonic() < t_end:
-        info = executor.client.scheduler_info()["workers"]
-        address = next((a for a, w in info.items() if w.get("name") == name), None)
-        busy = address and [k for k in executor.client.processing([address]).get(address, ()) if "batch-" in str(k)]
-        if busy:
-            seen = seen or time.monotonic()
-            if time.monotonic() - seen >= delay_s:
+        try:
+            info = executor.client.scheduler_info()["workers"]
+            processing = executor.client.processing(list(info))
+        except Exception:  # the client closes when the stage ended first: the test then says no kill was seen
+            return
+        for address, w in info.items():
+            busy = [k for k in processing.get(address, ()) if "batch-" in str(k)]
+            if not busy:
+                seen.pop(address, None)
+                continue
+            seen.setdefault(address, time.monotonic())
+            if time.monotonic() - seen[address] >= delay_s:
                 pid = executor.client.run(os.getpid, workers=[address])[address]
-                killed.update(pid=pid, key=str(busy[0]), address=address, time=time.time())
+                killed.update(pid=pid, key=str(busy[0]), address=address, name=w.get("name"), time=time.time())
                 os.kill(pid, signal.SIGKILL)
                 return
         time.sleep(0.2)
@@ -138,36 +145,39 @@ def _kill_when_busy(executor, name, killed, delay_s=1.0, limit_s=120.0):
 def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path, cluster):
     """Two worker processes run the tiny bulk-density stage (2 runs): ``pinned``, one per
     "card" (CUDA_VISIBLE_DEVICES 0 and 1, the --gpus cluster; device cpu), the stage's one batch
-    in two parts; ``local``, a CPU LocalCluster, two batches. The second worker is SIGKILLed 1 s
-    into its batch: Dask runs that batch again in another process, the worker's Nanny restarts
-    it (pinned: on its card), and the ledger has every run once, with the serial run's KPIs."""
+    in two parts; ``local``, a CPU LocalCluster, two batches. The first worker seen running a
+    batch is SIGKILLed 0.3 s into it: Dask runs that batch again in another process, the
+    worker's Nanny restarts it (pinned: on its card), and the ledger has every run once, with
+    the serial run's KPIs."""
     campaign_file, reference, _ = serial_reference
     with Ledger(reference) as ledger:
         ref_runs = {(r.params["density"], r.seed): r.kpis["bulk_density"] for r in ledger.runs()}
     if cluster == "pinned":
-        executor, victim, batch = DaskExecutor(cards=["0", "1"]), "gpu-1", 2
+        executor, batch = DaskExecutor(cards=["0", "1"]), 2
         # as if a card held one world of 96 bodies of 1000 B: the stage's batch of 2 goes as 2 tasks
         executor.bytes_per_body, executor.free_bytes = 1000.0, 1.5 * 96 * 1000 / 0.8
     else:
-        executor, victim, batch = DaskExecutor(workers=2), 1, 1
+        executor, batch = DaskExecutor(workers=2), 1
     directory = tmp_path / "dir"
     campaign = open_directory(directory, campaign_file)
     killed = {}
-    killer = threading.Thread(target=_kill_when_busy, args=(executor, victim, killed), daemon=True)
+    killer = threading.Thread(target=_kill_when_busy, args=(executor, killed), daemon=True)
     try:
         pids = executor.client.run(os.getpid)
         first = {w["name"]: pids[a] for a, w in executor.client.scheduler_info()["workers"].items()}
         assert executor.slots == 2 and len(first) == 2
+        visible = executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"))
+        card = {w["name"]: visible[a] for a, w in executor.client.scheduler_info()["workers"].items()}
         if cluster == "pinned":
-            visible = executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"))
-            assert sorted(visible.values()) == ["0", "1"]
+            assert sorted(card.values()) == ["0", "1"]
         killer.start()
         with Ledger(directory) as ledger:
             decision = bulk_density(Context(campaign, directory, ledger, Settings(executor, batch=batch)))
             runs = ledger.runs()
             counts = ledger.counts()
         killer.join(timeout=1)
-        assert killed, f"no batch was seen running on worker {victim}"
+        assert killed, "no batch was seen running on any worker"
+        victim = killed["name"]
         assert killed["pid"] == first[victim]
         # the killed worker's batch ran again in another process, after the kill
         label = killed["key"].removeprefix("batch-")
@@ -179,7 +189,8 @@ def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path, clus
         address = next(a for a, w in workers.items() if w["name"] == victim)
         assert executor.client.run(os.getpid, workers=[address])[address] != killed["pid"]
         if cluster == "pinned":
-            assert executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"), workers=[address]) == {address: "1"}
+            assert executor.client.run(lambda: os.environ.get("CUDA_VISIBLE_DEVICES"), workers=[address]) == \
+                {address: card[victim]}
     finally:
         executor.close()
     # the ledger: every run recorded once, none lost, KPIs those of the serial run
