@@ -44,7 +44,7 @@ def uninterrupted(tmp_path_factory):
 def test_stopped_by_its_time_limit_then_resumed_ends_as_the_uninterrupted_run(uninterrupted, tmp_path):
     full_dir, full = uninterrupted
     out = tmp_path / "run"
-    r = _rig(out, "--time-limit", "2")
+    r = _rig(out, "--time-limit", "0")    # stops at its first check, whatever the speed
     assert r.exit_code == 3, r.output
     part = json.loads((out / "result.json").read_text())
     assert part["status"] == "partial" and part["stopped_by"] == "time limit"
