@@ -16,7 +16,6 @@ compared as samples, not one by one).
 """
 
 import argparse
-import dataclasses
 import json
 import os
 import subprocess
@@ -29,17 +28,13 @@ def child(a):
     from calibrate.rigs import get_rig
     from calibrate.rigs.batch import base_config, build_batch, drive
     from dem.devices import init_warp
+    from rigs import capped  # bench/rigs.py, beside this script
 
     init_warp(a.device)
     out = {}
     for name in a.rigs.split(","):
         rig = get_rig(name)
-        cfg = base_config(rig, None, a.coarse)
-        if a.cap is not None:
-            st = cfg.stages
-            cfg = dataclasses.replace(cfg, stages=dataclasses.replace(
-                st, pour_cap=min(st.pour_cap, a.cap), settle_cap=min(st.settle_cap, a.cap),
-                drain_cap=min(st.drain_cap, a.cap)))
+        cfg = capped(base_config(rig, None, a.coarse), a.cap)
         res = drive(build_batch(rig, [rig.default_params(seed=1 + k) for k in range(a.worlds)], cfg, a.device))
         out[name] = {key: [r.kpis.get(key, float("nan")) for r in res] for key in rig.kpi_names}
         out[name]["status"] = [r.status for r in res]

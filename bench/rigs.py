@@ -29,6 +29,15 @@ from dem.devices import init_warp
 RIGS = ("bulk_density", "ledge", "bin", "bin_mixture")
 
 
+def capped(cfg, cap):
+    """``cfg`` with every stage cap limited to ``cap`` simulated seconds (None: unchanged)."""
+    if cap is None:
+        return cfg
+    st = cfg.stages
+    return dataclasses.replace(cfg, stages=dataclasses.replace(
+        st, pour_cap=min(st.pour_cap, cap), settle_cap=min(st.settle_cap, cap), drain_cap=min(st.drain_cap, cap)))
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -45,12 +54,7 @@ def main():
     init_warp(a.device)
     for name in a.rigs.split(","):
         rig = get_rig(name)
-        cfg = base_config(rig, a.scene, a.coarse)
-        if a.cap is not None:
-            st = cfg.stages
-            cfg = dataclasses.replace(cfg, stages=dataclasses.replace(
-                st, pour_cap=min(st.pour_cap, a.cap), settle_cap=min(st.settle_cap, a.cap),
-                drain_cap=min(st.drain_cap, a.cap)))
+        cfg = capped(base_config(rig, a.scene, a.coarse), a.cap)
         for k in (int(v) for v in a.batch.split(",")):
             params = [rig.default_params(seed=a.seed + i) for i in range(k)]
             if a.material is not None and hasattr(params[0], "material"):

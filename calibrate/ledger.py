@@ -96,6 +96,13 @@ class RunSpec:
         return hashlib.sha256(text.encode()).hexdigest()[:24]
 
 
+def batch_group(rig: str, params: dict) -> tuple:
+    """The group a run is batched in: its rig and its material (``None`` for a mixture's
+    runs, which use both). A rig's time step follows the materials it holds, so runs of one
+    group share it and a batch of them gives the results of the same runs alone."""
+    return rig, params.get("material")
+
+
 @dataclass(frozen=True)
 class Run:
     """A row of the ledger."""
@@ -300,11 +307,9 @@ class Ledger:
     def claim(self, keys, limit: int, *, rig: str | None = None) -> list[Run]:
         """Claim up to ``limit`` claimable rows among ``keys`` (pending, or running under a
         dead owner or an expired lease), all of one rig (the first claimable one's, or
-        ``rig``) and of one material (the first claimable one's ``params["material"]``; runs
-        of both materials, a mixture's, form their own group): a rig's time step follows the
-        materials it holds, so a batch that mixed them would step every world at the smallest
-        one and its runs would differ from the same runs alone. Returns them, now running
-        under this owner."""
+        ``rig``) and of one :func:`batch_group` (the first claimable one's): a batch that mixed
+        materials would step every world at the smallest time step and its runs would differ
+        from the same runs alone. Returns them, now running under this owner."""
         keys = list(dict.fromkeys(keys))
         with self._transaction() as db:
             rows = []
@@ -320,10 +325,10 @@ class Ledger:
                     continue
                 if rig is None:
                     rig = row["rig"]
-                material = json.loads(row["params"]).get("material")
+                row_group = batch_group(row["rig"], json.loads(row["params"]))
                 if group is None and row["rig"] == rig:
-                    group = (rig, material)
-                if (row["rig"], material) != group:
+                    group = row_group
+                if row_group != group:
                     continue
                 if row["status"] == "running":
                     log.info("reclaiming run %d of %s (owner %s gone or lease expired)", row["id"], row["stage"],

@@ -14,7 +14,7 @@ import time
 from dataclasses import dataclass
 
 from .executors import BatchWork
-from .ledger import Ledger
+from .ledger import Ledger, batch_group
 from .provenance import code_version
 
 log = logging.getLogger(__name__)
@@ -78,7 +78,7 @@ def execute(ledger: Ledger, specs, settings: Settings, label: str = "runs", poll
     # every group and none is left with the costliest group alone at the end
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r.rig, r.params.get("material")), []).append(r)
+        groups.setdefault(batch_group(r.rig, r.params), []).append(r)
     plan = [([r.key for r in g], settings.batch or max(1, math.ceil(sum(r.key not in finished for r in g) / executor.slots)))
             for g in groups.values()]
     ledger.start_heartbeat()
