@@ -13,7 +13,10 @@ shared machine slow the figures less than they slow wall time (they still share 
 """
 
 import argparse
+import os
 import time
+
+import numpy as np
 
 import warp as wp
 
@@ -32,13 +35,26 @@ def main():
     ap.add_argument("--reps", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--kernel", action="append", default=[])
+    ap.add_argument("--state", default=None,
+                    help="npz of the settled kinematics: loaded if it exists (no settling), else written after "
+                         "settling (compares kernel variants on one configuration; pair history starts at zero)")
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
     model, state = build(args.n, args.worlds, "cpu")
-    sim = Simulation(model, state, SolverOptions(dt=2e-5))  # settle in captured graphs (faster)
-    sim.advance(args.settle)
-    sim = Simulation(model, sim.state, SolverOptions(dt=2e-5, graph_steps=0))  # eager: launches to record
+    fields = ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active", "sphere_x")
+    if args.state and os.path.exists(args.state):
+        saved = np.load(args.state)
+        for f in fields:
+            getattr(state.kin, f).assign(saved[f])
+        settled = state
+    else:
+        sim = Simulation(model, state, SolverOptions(dt=2e-5))  # settle in captured graphs (faster)
+        sim.advance(args.settle)
+        settled = sim.state
+        if args.state:
+            np.savez(args.state, **{f: getattr(settled.kin, f).numpy() for f in fields})
+    sim = Simulation(model, settled, SolverOptions(dt=2e-5, graph_steps=0))  # eager: launches to record
     sim.advance(2)
     recorded = {}
     old = dem_launch.LaunchCache.launch

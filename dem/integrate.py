@@ -41,7 +41,31 @@ def isotropic_orientation(q: quat, w: vec3, dt: real):
         a = wp.sqrt(a2)
         c = wp.cos(a)
         s = wp.sin(a) * h / a
-    return wp.normalize(quat(w[0] * s, w[1] * s, w[2] * s, c) * q)
+    p = quat(w[0] * s, w[1] * s, w[2] * s, c) * q
+    # renormalise by one Newton step for 1 / sqrt(|p|^2): |p| is 1 to round-off, so
+    # (3 - |p|^2) / 2 is 1 / |p| to second order in that round-off (no square root, no division)
+    return p * (real(1.5) - real(0.5) * wp.dot(p, p))
+
+
+@wp.func(inline=True)
+def sphere_orientation(q: quat, w: vec3, dt: real):
+    """Orientation after dt of a single sphere turning at w (the integration's fast path): the
+    rotation of :func:`isotropic_orientation`, renormalised by one Newton step for
+    1 / sqrt(|p|^2) instead of ``normalize``. |p| is 1 to round-off, so (3 - |p|^2) / 2 is 1 / |p|
+    to second order in that round-off: no square root and no division on the body's longest
+    dependency chain. A single sphere's orientation enters no force (its sphere sits at the
+    body's centre, w = L / I), so only the orientation itself differs from ``normalize``, by
+    round-off."""
+    h = real(0.5) * dt
+    a2 = wp.dot(w, w) * h * h  # (half angle)^2
+    c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
+    s = h * (real(1.0) - a2 * (real(0.16666666666666666) - a2 * real(0.008333333333333333)))
+    if a2 > real(1e-4):
+        a = wp.sqrt(a2)
+        c = wp.cos(a)
+        s = wp.sin(a) * h / a
+    p = quat(w[0] * s, w[1] * s, w[2] * s, c) * q
+    return p * (real(1.5) - real(0.5) * wp.dot(p, p))
 
 
 @wp.func
@@ -107,7 +131,8 @@ def advance_bodies(
     body's position (no rotation of an offset) and their orientation is advanced in a second
     pass over each block of ``BLOCK`` bodies. The split changes no result (the same
     operations on the same values); it lets the CPU overlap the square root and division of
-    the quaternion's normalisation across bodies, which one long loop body does not."""
+    the quaternion's normalisation across bodies, which one long loop body does not. Their
+    orientation is renormalised without a square root (:func:`sphere_orientation`)."""
     first = wp.tid() * chunk
     end = wp.min(first + chunk, n_bodies)
     for blk in range(first, end, _BLOCK):
@@ -157,7 +182,7 @@ def advance_bodies(
             out.body_active[b] = active
         for b in range(blk, blk_end):
             if (fast >> wp.uint32(b - blk)) & wp.uint32(1) != wp.uint32(0):
-                out.body_q[b] = isotropic_orientation(kin.body_q[b], out.body_w[b], dt)
+                out.body_q[b] = sphere_orientation(kin.body_q[b], out.body_w[b], dt)
 
 
 @wp.kernel
