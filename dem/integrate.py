@@ -97,8 +97,7 @@ def _outside(x: vec3, lo: vec3, hi: vec3):
     return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
 
 
-BLOCK = 32  # bodies per block of advance_bodies' two passes (at most 32: a uint32 mask marks them)
-_BLOCK = wp.constant(BLOCK)
+BLOCK = 32  # bodies per block of an earlier two-pass advance_bodies; tests/dem/test_fast_paths.py still sizes its mix by it
 
 
 @wp.func(inline=True)
@@ -128,61 +127,52 @@ def advance_bodies(
     CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied.
 
     Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
-    body's position (no rotation of an offset) and their orientation is advanced in a second
-    pass over each block of ``BLOCK`` bodies. The split changes no result (the same
-    operations on the same values); it lets the CPU overlap the square root and division of
-    the quaternion's normalisation across bodies, which one long loop body does not. Their
-    orientation is renormalised without a square root (:func:`sphere_orientation`)."""
+    body's position (no rotation of an offset), w = L / I, and the orientation is advanced
+    by :func:`sphere_orientation` (renormalised without a square root or a division, so
+    that it no longer needs a pass of its own to overlap across bodies)."""
     first = wp.tid() * chunk
-    end = wp.min(first + chunk, n_bodies)
-    for blk in range(first, end, _BLOCK):
-        blk_end = wp.min(blk + _BLOCK, end)
-        fast = wp.uint32(0)  # bit b - blk: body b takes the second pass
-        for b in range(blk, blk_end):
-            s0 = bo.sphere_start[b]
-            n_s = bo.sphere_count[b]
-            world = bo.world[b]
-            if kin.body_active[b] == 0 or frozen[world] != 0:
-                out.body_x[b] = kin.body_x[b]
-                out.body_q[b] = kin.body_q[b]
-                out.body_v[b] = kin.body_v[b]
-                out.body_L[b] = kin.body_L[b]
-                out.body_w[b] = kin.body_w[b]
-                out.body_active[b] = kin.body_active[b]
-                for s in range(s0, s0 + n_s):
-                    out.sphere_x[s] = kin.sphere_x[s]
-                continue
-            v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
-            x = kin.body_x[b] + v * dt
-            L = kin.body_L[b] + loads.t[b] * kick
-            inv_i = bo.inv_inertia[b]
-            w = L
-            if _single_sphere(n_s, inv_i):
-                w = L * inv_i[0]  # q: second pass
-                out.sphere_x[s0] = x
-                fast = fast | (wp.uint32(1) << wp.uint32(b - blk))
-            else:
-                q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
-                w = w_c
-                out.body_q[b] = q
-                for s in range(s0, s0 + n_s):
-                    out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
-            out.body_x[b] = x
-            out.body_v[b] = v
-            out.body_L[b] = L
-            out.body_w[b] = w
-            active = int(1)
-            if _nonfinite3(x, v, w):
-                wp.atomic_min(flags, FLAG_BAD_BODY, b)
-            if _outside(x, lo[world], hi[world]):
-                active = 0
-                wp.atomic_add(removed, world, 1)
-                flags[FLAG_REMOVED] = 1
-                flags[FLAG_REBUILD] = 1
-            out.body_active[b] = active
-        for b in range(blk, blk_end):
-            if (fast >> wp.uint32(b - blk)) & wp.uint32(1) != wp.uint32(0):
-                out.body_q[b] = sphere_orientation(kin.body_q[b], out.body_w[b], dt)
+    for b in range(first, wp.min(first + chunk, n_bodies)):
+        s0 = bo.sphere_start[b]
+        n_s = bo.sphere_count[b]
+        world = bo.world[b]
+        if kin.body_active[b] == 0 or frozen[world] != 0:
+            out.body_x[b] = kin.body_x[b]
+            out.body_q[b] = kin.body_q[b]
+            out.body_v[b] = kin.body_v[b]
+            out.body_L[b] = kin.body_L[b]
+            out.body_w[b] = kin.body_w[b]
+            out.body_active[b] = kin.body_active[b]
+            for s in range(s0, s0 + n_s):
+                out.sphere_x[s] = kin.sphere_x[s]
+            continue
+        v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
+        x = kin.body_x[b] + v * dt
+        L = kin.body_L[b] + loads.t[b] * kick
+        inv_i = bo.inv_inertia[b]
+        w = L
+        if _single_sphere(n_s, inv_i):
+            w = L * inv_i[0]
+            out.sphere_x[s0] = x
+            out.body_q[b] = sphere_orientation(kin.body_q[b], w, dt)
+        else:
+            q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
+            w = w_c
+            out.body_q[b] = q
+            for s in range(s0, s0 + n_s):
+                out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
+        out.body_x[b] = x
+        out.body_v[b] = v
+        out.body_L[b] = L
+        out.body_w[b] = w
+        active = int(1)
+        if _nonfinite3(x, v, w):
+            wp.atomic_min(flags, FLAG_BAD_BODY, b)
+        if _outside(x, lo[world], hi[world]):
+            active = 0
+            wp.atomic_add(removed, world, 1)
+            flags[FLAG_REMOVED] = 1
+            flags[FLAG_REBUILD] = 1
+        out.body_active[b] = active
 
 
 @wp.kernel
