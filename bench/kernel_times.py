@@ -35,6 +35,8 @@ def main():
     ap.add_argument("--reps", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--kernel", action="append", default=[])
+    ap.add_argument("--rebuilds", type=int, default=0,
+                    help="also time this many whole neighbour-list rebuilds of the state (per round)")
     ap.add_argument("--state", default=None,
                     help="npz of the settled kinematics: loaded if it exists (no settling), else written after "
                          "settling (compares kernel variants on one configuration; pair history starts at zero)")
@@ -89,6 +91,23 @@ def main():
             best = min(best, (time.process_time() - t0) / args.reps)
         n = per.get(name, model.n_bodies)
         print(f"KERNEL {name}: {1e6 * best:.1f} us per launch, {1e9 * best / n:.1f} ns per element (N={n})")
+    if args.rebuilds:
+        time_rebuilds(sim, args.rebuilds, args.rounds)
+
+
+def time_rebuilds(sim, reps: int, rounds: int):
+    """The whole neighbour-list rebuild (hash, sort, cell ranges, copies aside, search with
+    the history transfer) of the current state, repeated: best of ``rounds`` rounds, CPU time."""
+    pairs, st = sim.solver.pairs, sim.state
+    best = float("inf")
+    for _ in range(rounds):
+        t0 = time.process_time()
+        for _ in range(reps):
+            pairs.rebuild(st, check=False)
+        wp.synchronize_device("cpu")
+        best = min(best, (time.process_time() - t0) / reps)
+    n = sim.model.n_spheres
+    print(f"KERNEL rebuild: {1e6 * best:.1f} us per launch, {1e9 * best / n:.1f} ns per element (N={n})")
 
 
 if __name__ == "__main__":

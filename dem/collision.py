@@ -42,6 +42,11 @@ GROWTH = 1.5  # capacity after an overflow: GROWTH * needed + GROWTH_PAD
 GROWTH_PAD = 256
 
 
+_MARGIN = 1e-10 if PRECISION == "float64" else 1e-5  # as dem.contacts.ROUND_MARGIN
+_STILL = wp.constant(real(1.0 - _MARGIN))  # d2 below cut^2 times this: d < cut for certain
+_FAR = wp.constant(real(1.0 + _MARGIN))  # d2 above cut^2 times this: d > cut for certain
+
+
 @wp.func
 def cell_of(x: vec3, inv_h: real):
     return (
@@ -162,19 +167,58 @@ def _search(
         n = wp.int32(0)
         for cz in range(lz, hz + 1):
             for cy in range(ly, hy + 1):
-                for cx in range(lx, hx + 1):
-                    key = cell_hash(wi, cx, cy, cz, mask)
-                    for k in range(cell_start[key], cell_end[key]):
+                # the row's cells lx .. hx take consecutive table slots (cell_hash), and the sort
+                # keeps the spheres of consecutive slots contiguous: one candidate range for
+                # the whole row, from the first non-empty slot's start to the last one's end
+                # (unless the row's slots wrap around the table: then one range per cell)
+                k_lo = cell_hash(wi, lx, cy, cz, mask)
+                k_hi = cell_hash(wi, hx, cy, cz, mask)
+                whole = k_hi - k_lo == hx - lx
+                n_seg = hx - lx + 1
+                row_s = wp.int32(2147483647)
+                row_e = wp.int32(0)
+                if whole:
+                    n_seg = 1
+                    for key in range(k_lo, k_hi + 1):
+                        c_s = cell_start[key]
+                        c_e = cell_end[key]
+                        if c_e > c_s:  # a slot in use (the others are 0, 0)
+                            row_s = wp.min(row_s, c_s)
+                            row_e = wp.max(row_e, c_e)
+                for seg in range(n_seg):
+                    k_s = row_s
+                    k_e = row_e
+                    x_lo = lx  # the cells whose spheres this range takes
+                    x_hi = hx
+                    if not whole:  # one cell (a row longer than the table visits a slot twice)
+                        x_lo = lx + seg
+                        x_hi = x_lo
+                        key = cell_hash(wi, x_lo, cy, cz, mask)
+                        k_s = cell_start[key]
+                        k_e = cell_end[key]
+                    for k in range(k_s, k_e):
                         j = sorted_idx[k]
                         rj = sorted_r[k]
                         if rj > ri or (rj == ri and j <= i) or sorted_w[k] != wi or sorted_b[k] == bi:
                             continue
                         xj = sorted_x[k]
-                        jx, jy, jz = cell_of(xj, inv_h)
-                        if jx != cx or jy != cy or jz != cz:
-                            continue  # another cell with the same hash
-                        if wp.length(xi - xj) >= ri + rj + skin:
+                        # the distance first: by the squared distance where that is certain (the
+                        # margin dwarfs the round-off; the exact test decides the rest), so that
+                        # most candidates need no square root; then the own-row test (a sphere
+                        # is taken in the visit of its own row, within the searched cells: the
+                        # same candidates as a visit of each cell with an own-cell test)
+                        dx = xi - xj
+                        d2 = wp.dot(dx, dx)
+                        cut = ri + rj + skin
+                        cut2 = cut * cut
+                        if d2 > cut2 * _FAR:
                             continue
+                        if d2 >= cut2 * _STILL:
+                            if wp.length(dx) >= cut:
+                                continue
+                        jx, jy, jz = cell_of(xj, inv_h)
+                        if jy != cy or jz != cz or jx < x_lo or jx > x_hi:
+                            continue  # a sphere of another cell that shares the slot
                         slot = base + n
                         if fill != COUNT and slot < nbr.shape[0]:
                             nbr[slot] = j
@@ -227,7 +271,6 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
-_STILL = wp.constant(real(1.0 - (1e-10 if PRECISION == "float64" else 1e-5)))  # as dem.contacts.ROUND_MARGIN
 
 
 @wp.kernel
