@@ -288,6 +288,23 @@ def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_sk
                 flags[0] = 1
 
 
+CPU_CELL_FACTOR = 2.0  # default cell on the CPU, in (median diameter + skin); 1 on a GPU
+
+
+def default_cell_size(model, skin: float) -> float:
+    """The grid's default cell edge: the median sphere diameter plus the skin, times
+    :data:`CPU_CELL_FACTOR` on the CPU. The cell changes no list (see :func:`cell_hash`), only the
+    search's cost: on the CPU a search spends more on its rows of cells (two hashes and a
+    look-up per slot) than on the candidates, so that cells twice as large (2 x 2 rows of 2
+    cells per search instead of 3 x 3 rows of 3, more candidates in them) rebuild the settle box
+    (N = 27000, monodisperse) 15-18 % faster and a polydisperse packing with clumps (radii over
+    a factor 2.3) some 15 % faster; the GPU keeps the smaller cells (not measured there)."""
+    if not model.n_spheres:
+        return 1.0
+    cell = 2.0 * float(np.median(model.host["sphere_radius"])) + skin
+    return CPU_CELL_FACTOR * cell if model.device.is_cpu else cell
+
+
 class PairList:
     """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners),
     of fixed capacity.
@@ -327,7 +344,7 @@ class PairList:
     skin : float
         Extra search distance (m); the list is valid until a sphere moves skin / 2.
     cell_size : float, optional
-        Grid cell edge (m); default: the median sphere diameter plus the skin.
+        Grid cell edge (m); default :func:`default_cell_size`.
     capacity : int, optional
         Initial number of partner slots; default one per sphere (grown on overflow).
     launcher : dem.launch.LaunchCache, optional
@@ -341,7 +358,7 @@ class PairList:
         ns = model.n_spheres
         self.skin = float(skin)
         if cell_size is None:
-            cell_size = 2.0 * float(np.median(model.host["sphere_radius"])) + self.skin if ns else 1.0
+            cell_size = default_cell_size(model, self.skin)
         self.cell_size = float(cell_size)
         self.launcher = launcher if launcher is not None else LaunchCache(dev)
         table = 1

@@ -72,7 +72,8 @@ class SolverOptions:
     skin : float, optional
         Neighbour-list skin (m); default 0.4 of the smallest sphere radius.
     cell_size : float, optional
-        Grid cell edge (m); default median diameter + skin.
+        Grid cell edge (m); default median diameter + skin, twice that on the CPU
+        (:func:`dem.collision.default_cell_size`).
     pair_capacity : int, optional
         Initial capacity of the neighbour list (partner slots); default one per sphere. The
         list grows by itself when a rebuild does not fit; a capacity large enough from the
