@@ -35,6 +35,7 @@ def main():
     ap.add_argument("--reps", type=int, default=50)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--kernel", action="append", default=[])
+    ap.add_argument("--clumps", action="store_true", help="settle_box's dimer case (every body a clump of two spheres)")
     ap.add_argument("--rebuilds", type=int, default=0,
                     help="also time this many whole neighbour-list rebuilds of the state (per round)")
     ap.add_argument("--state", default=None,
@@ -43,7 +44,7 @@ def main():
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    model, state = build(args.n, args.worlds, "cpu")
+    model, state = build(args.n, args.worlds, "cpu", clumps=args.clumps)
     fields = ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active", "sphere_x")
     if args.state and os.path.exists(args.state):
         saved = np.load(args.state)
