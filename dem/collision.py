@@ -95,14 +95,21 @@ def _gather_sorted(kin: Kinematics, sp: Spheres, sorted_idx: wp.array(dtype=wp.i
 
 
 @wp.kernel
-def _cell_ranges(keys: wp.array(dtype=wp.int32), n: wp.int32, cell_start: wp.array(dtype=wp.int32),
-                 cell_end: wp.array(dtype=wp.int32)):
+def _slot_starts(keys: wp.array(dtype=wp.int32), n: wp.int32, table: wp.int32, first: wp.array(dtype=wp.int32)):
+    """first[s] = the first sorted position whose key is s or more, for every table slot s in
+    0 .. table (the spheres of slots a .. b are then positions first[a] .. first[b + 1] - 1, one
+    range for consecutive slots): thread k writes the slots from the previous key (exclusive)
+    to its own, the last one also those after it. Every slot is written once each build."""
     k = wp.tid()
     key = keys[k]
-    if k == 0 or keys[k - 1] != key:
-        cell_start[key] = k
-    if k == n - 1 or keys[k + 1] != key:
-        cell_end[key] = k + 1
+    prev = wp.int32(-1)
+    if k > 0:
+        prev = keys[k - 1]
+    for s in range(prev + 1, key + 1):
+        first[s] = k
+    if k == n - 1:
+        for s in range(key + 1, table + 1):
+            first[s] = n
 
 
 @wp.kernel
@@ -113,7 +120,6 @@ def _search(
     skin: real,
     mask: wp.int32,
     cell_start: wp.array(dtype=wp.int32),
-    cell_end: wp.array(dtype=wp.int32),
     sorted_idx: wp.array(dtype=wp.int32),
     sorted_x: wp.array(dtype=vec3),
     sorted_r: wp.array(dtype=real),
@@ -169,25 +175,17 @@ def _search(
             for cy in range(ly, hy + 1):
                 # the row's cells lx .. hx take consecutive table slots (cell_hash), and the sort
                 # keeps the spheres of consecutive slots contiguous: one candidate range for
-                # the whole row, from the first non-empty slot's start to the last one's end
-                # (unless the row's slots wrap around the table: then one range per cell)
+                # the whole row (cell_start: the first position of each slot, _slot_starts),
+                # unless the row's slots wrap around the table: then one range per cell
                 k_lo = cell_hash(wi, lx, cy, cz, mask)
                 k_hi = cell_hash(wi, hx, cy, cz, mask)
                 whole = k_hi - k_lo == hx - lx
                 n_seg = hx - lx + 1
-                row_s = wp.int32(2147483647)
-                row_e = wp.int32(0)
                 if whole:
                     n_seg = 1
-                    for key in range(k_lo, k_hi + 1):
-                        c_s = cell_start[key]
-                        c_e = cell_end[key]
-                        if c_e > c_s:  # a slot in use (the others are 0, 0)
-                            row_s = wp.min(row_s, c_s)
-                            row_e = wp.max(row_e, c_e)
                 for seg in range(n_seg):
-                    k_s = row_s
-                    k_e = row_e
+                    k_s = cell_start[k_lo]
+                    k_e = cell_start[k_hi + 1]
                     x_lo = lx  # the cells whose spheres this range takes
                     x_hi = hx
                     if not whole:  # one cell (a row longer than the table visits a slot twice)
@@ -195,7 +193,7 @@ def _search(
                         x_hi = x_lo
                         key = cell_hash(wi, x_lo, cy, cz, mask)
                         k_s = cell_start[key]
-                        k_e = cell_end[key]
+                        k_e = cell_start[key + 1]
                     for k in range(k_s, k_e):
                         j = sorted_idx[k]
                         rj = sorted_r[k]
@@ -365,8 +363,8 @@ class PairList:
         while table < 2 * max(ns, 1):
             table *= 2
         self.mask = table - 1
-        self.cell_start = wp.zeros(table + 1, dtype=wp.int32, device=dev)
-        self.cell_end = wp.zeros(table + 1, dtype=wp.int32, device=dev)
+        self.table = table
+        self.cell_start = wp.zeros(table + 1, dtype=wp.int32, device=dev)  # first sorted position per slot
         self.keys = wp.zeros(2 * max(ns, 1), dtype=wp.int32, device=dev)
         self.values = wp.zeros(2 * max(ns, 1), dtype=wp.int32, device=dev)
         self.x_ref = wp.zeros(ns, dtype=vec3, device=dev)
@@ -441,9 +439,7 @@ class PairList:
         inv_h = 1.0 / self.cell_size
         L.launch(_hash_spheres, ns, [state.kin, m.spheres, inv_h, self.mask, self.keys, self.values, self.x_ref])
         wp.utils.radix_sort_pairs(self.keys, self.values, ns)
-        self.cell_start.zero_()
-        self.cell_end.zero_()
-        L.launch(_cell_ranges, ns, [self.keys, ns, self.cell_start, self.cell_end])
+        L.launch(_slot_starts, ns, [self.keys, ns, self.table, self.cell_start])
         L.launch(_gather_sorted, ns, [state.kin, m.spheres, self.values] + self._sorted())
         # keep the old list and its history for the transfer (fixed arrays: copies, not swaps)
         wp.copy(self._old_offsets, self.offsets)
@@ -470,7 +466,7 @@ class PairList:
 
     def _search_args(self, state, fill: int) -> list:
         m = self.model
-        return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start, self.cell_end,
+        return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start,
                  self.values] + self._sorted()
                 + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
