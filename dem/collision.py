@@ -269,8 +269,6 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
-
-
 @wp.kernel
 def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
                            n_spheres: int, chunk: int):
