@@ -1,5 +1,7 @@
 """Diagnostics of a state: energies and contact counts."""
 
+import weakref
+
 import numpy as np
 import warp as wp
 
@@ -62,12 +64,64 @@ def _body_energy_mass(kin: Kinematics, bo: Bodies, e: wp.array(dtype=wp.float64)
     m[i] = mass
 
 
+class WorldBodies:
+    """Every world's bodies in index order, on the model's device (a CSR list): world ``w``'s
+    bodies are ``ids[start[w]:start[w + 1]]``. The per-world sums of :func:`world_ke` walk
+    them in this order, which is :func:`numpy.bincount`'s, so that a sum over a world is the
+    same float whether the host or the device takes it."""
+
+    def __init__(self, model):
+        world = np.asarray(model.host["body_world"], np.int64)
+        order = np.argsort(world, kind="stable").astype(np.int32)
+        start = np.concatenate([[0], np.cumsum(np.bincount(world, minlength=model.n_worlds))]).astype(np.int32)
+        self.n_worlds = model.n_worlds
+        self.ids = wp.array(order if len(order) else np.zeros(1, np.int32), dtype=wp.int32, device=model.device)
+        self.start = wp.array(start, dtype=wp.int32, device=model.device)
+
+
+_WORLD_BODIES = weakref.WeakKeyDictionary()
+
+
+def world_bodies(model) -> WorldBodies:
+    """The :class:`WorldBodies` of ``model`` (made once per model)."""
+    wb = _WORLD_BODIES.get(model)
+    if wb is None:
+        wb = _WORLD_BODIES[model] = WorldBodies(model)
+    return wb
+
+
+@wp.func
+def world_ke(w: int, start: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32), e: wp.array(dtype=wp.float64),
+             m: wp.array(dtype=wp.float64)):
+    """Kinetic energy per kg of world ``w`` from the bodies' energies ``e`` and masses ``m``
+    (:func:`_body_energy_mass`): both summed in body order, then divided (0 without mass)."""
+    en = wp.float64(0.0)
+    ma = wp.float64(0.0)
+    for k in range(start[w], start[w + 1]):
+        b = ids[k]
+        en = en + e[b]
+        ma = ma + m[b]
+    ke = wp.float64(0.0)
+    if ma > wp.float64(0.0):
+        ke = en / ma
+    return ke
+
+
+@wp.kernel
+def _world_ke(start: wp.array(dtype=wp.int32), ids: wp.array(dtype=wp.int32), e: wp.array(dtype=wp.float64),
+              m: wp.array(dtype=wp.float64), out: wp.array(dtype=wp.float64)):
+    w = wp.tid()
+    out[w] = world_ke(w, start, ids, e, m)
+
+
 def kinetic_energy_per_kg(model, state) -> np.ndarray:
     """Kinetic energy per kg of the active bodies of each world (J/kg; 0 for a world
     without active bodies), shape ``(n_worlds,)``.
 
-    The energies are computed on the model's device; two arrays of one float per body come
-    back (not the bodies' state), so a batch's stage checks cost little on a GPU. Equal to
+    Computed on the model's device, one float per world read back (not the bodies'
+    state), so a batch's stage checks cost little on a GPU. Each world's energy and mass
+    are summed in body order (:func:`world_ke`, the order of :func:`numpy.bincount`) and
+    divided: the same floats as the per-world checks of :mod:`dem.settling`. Equal to
     :func:`kinetic_energy` per world divided by the active mass, to round-off.
 
     Examples
@@ -89,11 +143,11 @@ def kinetic_energy_per_kg(model, state) -> np.ndarray:
         return np.zeros(model.n_worlds)
     e = wp.empty(n, dtype=wp.float64, device=model.device)
     m = wp.empty(n, dtype=wp.float64, device=model.device)
+    out = wp.empty(model.n_worlds, dtype=wp.float64, device=model.device)
     wp.launch(_body_energy_mass, n, inputs=[state.kin, model.bodies, e, m], device=model.device)
-    world = model.host["body_world"]
-    energy = np.bincount(world, weights=e.numpy(), minlength=model.n_worlds)
-    mass = np.bincount(world, weights=m.numpy(), minlength=model.n_worlds)
-    return np.divide(energy, mass, out=np.zeros_like(energy), where=mass > 0)
+    wb = world_bodies(model)
+    wp.launch(_world_ke, model.n_worlds, inputs=[wb.start, wb.ids, e, m, out], device=model.device)
+    return out.numpy().astype(float)
 
 
 def potential_energy(model, state, per_world: bool = False):

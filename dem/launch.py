@@ -256,6 +256,15 @@ class StepPolicy:
         self.graph_steps = graph_steps
         self.captured = graph_steps != 0 and graphs_supported(self.device)
 
+    @property
+    def host_steps(self) -> int:
+        """Steps after which a long run should come back to the host (to answer a stop
+        request or a wall-time limit): a launch's cap when captured; eager, the cap a
+        captured run would have on this device kind."""
+        if self.captured:
+            return self.graph_steps
+        return GRAPH_STEPS["cuda" if self.device.is_cuda else "cpu"]
+
     def steps_per_launch(self, remaining: int) -> int:
         """Steps the next launch takes out of ``remaining``."""
         if self.captured:

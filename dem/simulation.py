@@ -3,6 +3,7 @@
 import logging
 
 from .control import Control
+from .settling import HOST_STOP, CheckedSolver
 from .solver import NonFiniteStateError, Solver, SolverOptions  # noqa: F401 (NonFiniteStateError: what advance raises)
 from .state import State
 
@@ -29,7 +30,7 @@ class Simulation:
 
     def __init__(self, model, state, options: SolverOptions | None = None):
         self.model = model
-        self.solver = Solver(model, options)
+        self.solver = CheckedSolver(model, options)
         self.state = state
         self._spare = State(model)
         self.control = Control(model)
@@ -76,8 +77,23 @@ class Simulation:
         self.control.freeze(worlds)
         self.solver.invalidate()
 
+    @property
+    def checks(self):
+        """The attached :class:`dem.settling.SettleChecks` (None: none)."""
+        return self.solver.checks
+
+    def attach_checks(self, checks):
+        """Carry the per-world settling checks ``checks`` (a :class:`dem.settling.SettleChecks`
+        of this model; None: none) in every run from now on: :meth:`advance` then returns
+        early, right after the step of a check that ended a world's settling."""
+        if checks is not None and checks.model is not self.model:
+            raise ValueError("these settle checks belong to another model")
+        self.solver.attach(checks)
+
     def advance(self, steps: int, callback=None, on_diverged=None):
-        """Advance ``steps`` steps; ``callback(state)`` after each step if given.
+        """Advance ``steps`` steps; ``callback(state)`` after each step if given. With
+        settle checks attached (:meth:`attach_checks`), stops early, right after the step
+        of a check that ended a world's settling (``state.step`` says where).
 
         The steps run as captured graphs where the launch policy allows it
         (:class:`dem.launch.StepPolicy`, ``SolverOptions.graph_steps``), many steps per
@@ -98,6 +114,10 @@ class Simulation:
             self.state, self._spare = res.state, res.spare
             remaining -= res.done
             e = res.error
+            if e is not None and e.body == HOST_STOP:
+                if callback is not None:
+                    callback(self.state)
+                return  # an attached check ended: the caller takes over
             if e is not None:
                 if on_diverged is None or e.world < 0:
                     raise e

@@ -11,6 +11,14 @@ pourer), and freezes a world whose stages are done, so that it costs next to not
 while the others go on. A diverged world (non-finite state) is frozen and recorded as
 failed; the others carry on.
 
+The Settle stages are decided on the device by default (:class:`dem.settling.SettleChecks`,
+armed when a world enters one): the checks run inside the captured runs of steps, and a
+run returns to the host only when a check ends a stage. The host then wakes for what needs
+it (a stage's end, a pour, a RunFor's end, a snapshot, or a launch's worth of steps, for
+``stop`` and the wall limit), reads what the checks did since the last wake into the
+worlds' records (:meth:`WorldRun.take_checks`) and goes on as it would after its own
+checks: the same decisions at the same steps, the same records and snapshots.
+
 Every world's progress is plain data (:meth:`WorldRun.to_dict`), written with every
 snapshot, so a run interrupted in any stage of any world restarts exactly.
 
@@ -26,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from dem.diagnostics import kinetic_energy_per_kg
+from dem.settling import SETTLED, SettleChecks, steps_at_least
 
 log = logging.getLogger(__name__)
 
@@ -154,6 +163,7 @@ class WorldRun:
             self.wake = sim.state.step + self._n(driver, pourer.interval)
         elif isinstance(st, Settle):
             self.wake = sim.state.step + self._n(driver, self.cfg.stages.check_interval)
+            driver.arm(self)
         elif isinstance(st, RunFor):
             self.wake = sim.state.step + self._n(driver, st.duration)
         else:
@@ -204,17 +214,61 @@ class WorldRun:
             else:
                 self.below_since = None
             if t_in >= st.cap - half_dt:
-                if ke < s.ke_threshold:
-                    held = 0.0 if self.below_since is None else (sim.state.step - self.below_since) * sim.dt
-                    note = (f"reached its time cap of {st.cap:g} s with KE {ke:.3g} J/kg below the threshold "
-                            f"{s.ke_threshold:g} but only for {held:.3g} s of the hold time {s.hold:g} s")
-                else:
-                    note = (f"reached its time cap of {st.cap:g} s with KE {ke:.3g} J/kg above the threshold "
-                            f"{s.ke_threshold:g} J/kg: the material was still moving")
-                return self._finish(driver, "time cap", ke, note)
+                return self._finish(driver, "time cap", ke, self._cap_note(driver, ke))
             self.wake = sim.state.step + self._n(driver, s.check_interval)
         else:  # RunFor
             return self._finish(driver, "done", driver.ke(self.world))
+
+    def _cap_note(self, driver, ke: float) -> str:
+        """Why a Settle stage ended on its time cap (now, with the last check's ``ke``)."""
+        sim, st, s = driver.sim, self.stages[self.index], self.cfg.stages
+        if ke < s.ke_threshold:
+            held = 0.0 if self.below_since is None else (sim.state.step - self.below_since) * sim.dt
+            return (f"reached its time cap of {st.cap:g} s with KE {ke:.3g} J/kg below the threshold "
+                    f"{s.ke_threshold:g} but only for {held:.3g} s of the hold time {s.hold:g} s")
+        return (f"reached its time cap of {st.cap:g} s with KE {ke:.3g} J/kg above the threshold "
+                f"{s.ke_threshold:g} J/kg: the material was still moving")
+
+    @property
+    def settling(self) -> bool:
+        """Whether the world runs a Settle stage now."""
+        return self.running and isinstance(self.stages[self.index], Settle)
+
+    def settle_limits(self, driver) -> dict:
+        """The current Settle stage's criteria in steps, for :meth:`dem.settling.SettleChecks.arm`:
+        the host's float tests of :meth:`step` as integer thresholds (the same decisions)."""
+        dt = driver.sim.dt
+        st, s = self.stages[self.index], self.cfg.stages
+        half_dt = 0.5 * dt
+        return dict(start=self.start_step, interval=self._n(driver, s.check_interval), threshold=float(s.ke_threshold),
+                    min_steps=steps_at_least(st.min_time - half_dt, dt), hold_steps=steps_at_least(s.hold - half_dt, dt),
+                    cap_steps=steps_at_least(st.cap - half_dt, dt))
+
+    def take_checks(self, driver, kes, ended: int, below_since: int, next_check: int):
+        """Take the checks the device made of this world's Settle stage since the host last
+        looked (``kes``: their energies, one per check from :attr:`wake` on, every check
+        interval): the same trace, below-since step and next check as :meth:`step` at each
+        of them, and the stage's end if the last one ended it (the run stopped right there)."""
+        sim = driver.sim
+        n = self._n(driver, self.cfg.stages.check_interval)
+        at = self.wake
+        for ke in kes:
+            self.record.ke_trace.append(((at - self.start_step) * sim.dt, ke))
+            at += n
+        self.below_since = None if below_since < 0 else int(below_since)
+        if ended:
+            if not kes or at - n != sim.state.step:
+                raise RuntimeError(f"world {self.world}: the device ended its stage at a check other than the "
+                                   f"current step {sim.state.step}")
+            ke = kes[-1]
+            self.wake = at - n  # as after the host's own check that ended the stage
+            if ended == SETTLED:
+                return self._finish(driver, "settled", ke)
+            return self._finish(driver, "time cap", ke, self._cap_note(driver, ke))
+        if at != next_check:
+            raise RuntimeError(f"world {self.world}: {len(kes)} device checks from step {self.wake} on do not lead to "
+                               f"its next check at step {next_check}")
+        self.wake = at
 
     def fail(self, driver, message: str, **where):
         self.status = "failed"
@@ -283,10 +337,22 @@ class BatchDriver:
     wall_limit_s : float, optional
         Wall seconds from :meth:`run`'s start after which every world still running fails
         ("timed out", with the simulated time reached); the others keep their results.
+    device_checks : bool
+        Decide the Settle stages on the device, inside the captured runs
+        (:class:`dem.settling.SettleChecks`; default): the host wakes only when a stage
+        ends, a pour or a RunFor's end is due, a snapshot is due, or after a launch's
+        steps (:attr:`dem.launch.StepPolicy.host_steps`, for ``stop`` and the wall
+        limit). False: the host looks at every world at each of its checks. The decisions,
+        records and trajectories are the same either way.
+
+    Attributes
+    ----------
+    wakes : int
+        Times the host took over from the device so far (one per advance).
     """
 
     def __init__(self, sim, worlds, writer=None, output_interval: float = 0.1, progress=None, stop=None,
-                 wall_limit_s: float | None = None):
+                 wall_limit_s: float | None = None, device_checks: bool = True):
         if len(worlds) != sim.model.n_worlds:
             raise ValueError(f"{len(worlds)} world runs for a model of {sim.model.n_worlds} worlds")
         if wall_limit_s is not None and not wall_limit_s > 0:
@@ -297,6 +363,12 @@ class BatchDriver:
         self._ke = None
         self._ended_now = []
         self.interrupted = False
+        self.wakes = 0
+        self.checks = None
+        if device_checks:
+            self.checks = sim.checks if sim.checks is not None else SettleChecks(sim.model)
+            sim.attach_checks(self.checks)
+            self.checks.reset()
 
     # ---- what worlds ask
     def ke(self, world: int) -> float:
@@ -310,6 +382,19 @@ class BatchDriver:
 
     def finished(self, w: WorldRun):
         self.sim.freeze([w.world])
+        if self.checks is not None:
+            self.checks.disarm(w.world)
+
+    def arm(self, w: WorldRun):
+        """Hand ``w``'s Settle stage, from its next check on, to the device checks (if any)."""
+        if self.checks is None:
+            return
+        lim = w.settle_limits(self)
+        self.checks.ensure_capacity(self.sim.solver.policy.host_steps // lim["interval"] + 2)
+        self.checks.arm(w.world, step=w.wake, below_since=w.below_since, **lim)
+
+    def _on_device(self, w: WorldRun) -> bool:
+        return self.checks is not None and w.settling
 
     def _diverged(self, err):
         w = self.worlds[err.world]
@@ -326,18 +411,39 @@ class BatchDriver:
     def run(self):
         """Advance until every world is done or failed (or ``stop()`` says so, or the wall
         limit is reached)."""
+        wakes, t0 = self.wakes, self.sim.time
+        try:
+            self._run()
+        finally:
+            log.info("%d host wakes over %.4g simulated s (Settle stages decided on the %s)", self.wakes - wakes,
+                     self.sim.time - t0, "host" if self.checks is None else "device")
+
+    def _run(self):
         sim = self.sim
         deadline = None if self.wall_limit_s is None else time.monotonic() + self.wall_limit_s
+        budget = sim.solver.policy.host_steps
         while any(w.running for w in self.worlds):
             step = sim.state.step
             next_out = (step // self.n_out + 1) * self.n_out
-            target = min(min(w.wake for w in self.worlds if w.running), next_out)
+            if self.checks is None:
+                target = min(min(w.wake for w in self.worlds if w.running), next_out)
+            else:  # the device decides the Settle stages; snapshots and the launch's steps wake the host
+                due = [w.wake for w in self.worlds if w.running and not w.settling]
+                target = min(due + [step + budget] + ([next_out] if self.writer is not None else []))
             if target > step:
                 sim.advance(target - step, on_diverged=self._diverged)
+            self.wakes += 1
             self._ke = None
             now = sim.state.step
+            took = self.checks.read() if self.checks is not None else None
             for w in self.worlds:
-                if w.running and w.wake <= now:
+                if not w.running:
+                    continue
+                if took is not None and w.settling:
+                    k = w.world
+                    w.take_checks(self, took["trace"][k], int(took["ended"][k]), int(took["below_since"][k]),
+                                  int(took["next_check"][k]))
+                elif w.wake <= now:
                     w.step(self)
             self._ke = None
             wrote = self._snapshot_if_ended()
@@ -376,3 +482,6 @@ class BatchDriver:
         """Continue from the progress stored with a snapshot (after :func:`dem.snapshots.restore`)."""
         for w, d in zip(self.worlds, progress, strict=True):
             w.load(d)
+        for w in self.worlds:
+            if w.settling:
+                self.arm(w)
