@@ -15,7 +15,7 @@ from dem.solver import SolverOptions
 DT = 2e-5
 
 
-def _bouncing_worlds(n_worlds=4, spheres=6, graph_steps=None):
+def _bouncing_worlds(n_worlds=4, spheres=6, graph_steps=None, device="cpu"):
     """Worlds of a few spheres dropped on a plane from different heights (so that they come to
     rest at different times), the bodies of the worlds interleaved in body order."""
     b = ModelBuilder()
@@ -30,7 +30,7 @@ def _bouncing_worlds(n_worlds=4, spheres=6, graph_steps=None):
             x, y = 0.025 * i, 0.01 * rng.random()
             b.add_sphere(w, (x, y, 0.011 + 0.004 * w + 0.002 * rng.random()), 0.01, m,
                          velocity=(0.05 * rng.standard_normal(), 0.0, 0.0))
-    return Simulation(*b.finalize("cpu"), SolverOptions(dt=DT, graph_steps=graph_steps))
+    return Simulation(*b.finalize(device), SolverOptions(dt=DT, graph_steps=graph_steps))
 
 
 def _host_decision(trace, steps, start, threshold, min_time, hold, cap, dt):
@@ -173,3 +173,34 @@ def test_steps_at_least_is_the_float_test():
         K = steps_at_least(x, dt)
         for k in range(max(0, K - 3), K + 3):
             assert (k * dt >= x) == (k >= K)
+
+
+def test_checks_in_cuda_graphs(device):
+    """On a GPU (CUDA graphs with conditional nodes: the segments' loops nest in the steps'):
+    every world ends where the host's rule ends it on the device's energies, and the energy
+    of an ending check is kinetic_energy_per_kg's at that step."""
+    if device == "cpu":
+        pytest.skip("the CPU runs the tests above")
+    sim = _bouncing_worlds(device=device)
+    ends = {}
+    checks = SettleChecks(sim.model, capacity=4)
+    sim.attach_checks(checks)
+    n = 200
+    for w, (_, thr, min_time, hold, cap) in enumerate(LIMITS):
+        checks.ensure_capacity(3000 // n + 2)
+        checks.arm(w, step=n, start=0, interval=n, threshold=thr, min_steps=steps_at_least(min_time - 0.5 * DT, DT),
+                   hold_steps=steps_at_least(hold - 0.5 * DT, DT), cap_steps=steps_at_least(cap - 0.5 * DT, DT))
+    traces = {w: [] for w in range(len(LIMITS))}
+    while len(ends) < len(LIMITS) and sim.state.step < 40000:
+        sim.advance(3000)
+        r = checks.read()
+        for w in traces:
+            traces[w] += r["trace"][w]
+            if r["ended"][w] != RUNNING:
+                assert r["trace"][w][-1] == float(kinetic_energy_per_kg(sim.model, sim.state)[w])
+                ends[w] = (sim.state.step, {SETTLED: "settled", TIME_CAP: "time cap"}[int(r["ended"][w])])
+    assert len(ends) == len(LIMITS)
+    for w, (_, thr, min_time, hold, cap) in enumerate(LIMITS):
+        steps = [n * (i + 1) for i in range(len(traces[w]))]
+        i, how = _host_decision(traces[w], steps, 0, thr, min_time, hold, cap, DT)
+        assert (steps[i], how) == ends[w] and i == len(traces[w]) - 1
