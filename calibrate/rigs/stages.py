@@ -369,6 +369,8 @@ class BatchDriver:
             self.checks = sim.checks if sim.checks is not None else SettleChecks(sim.model)
             sim.attach_checks(self.checks)
             self.checks.reset()
+        elif sim.checks is not None:
+            sim.attach_checks(None)  # the host checks: runs without device checks (as before them)
 
     # ---- what worlds ask
     def ke(self, world: int) -> float:
