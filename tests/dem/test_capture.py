@@ -127,6 +127,43 @@ def test_captured_run_equals_eager_stepping(device, integrator):
     _assert_same(_snapshot(graph), ref, exact=device == "cpu")
 
 
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_settle_checks_leave_the_captured_run_unchanged(device, integrator):
+    """The same scene and script with settle checks in the captured runs (dem.settling):
+    world 0 checked every 13 steps and never ending, world 1 every 5 steps up to its cap,
+    which stops the run at step 200 (inside the script's second advance, which then goes
+    on from there): the trajectory is the eager run's without checks, bit for bit on the
+    CPU; the checks took place at their steps."""
+    from dem.settling import RUNNING, TIME_CAP, SettleChecks
+
+    eager, d0 = _scene("cpu", SolverOptions(integrator=integrator, graph_steps=0))
+    checked, d1 = _scene(device, SolverOptions(integrator=integrator))
+    checks = SettleChecks(checked.model)
+    checked.attach_checks(checks)
+    checks.arm(0, step=13, start=0, interval=13, threshold=0.0, min_steps=0, hold_steps=0, cap_steps=10**9)
+    checks.arm(1, step=5, start=0, interval=5, threshold=0.0, min_steps=0, hold_steps=0, cap_steps=200)
+    plain, stops, traces = checked.advance, [], [[], []]
+
+    def advance(n):  # the script's advances, gone on after a stop
+        target = checked.state.step + n
+        while checked.state.step < target:
+            plain(target - checked.state.step)
+            r = checks.read()
+            for w in (0, 1):
+                traces[w] += r["trace"][w]
+            if r["ended"][1] != RUNNING:
+                assert r["ended"][1] == TIME_CAP
+                stops.append(checked.state.step)
+
+    checked.advance = advance
+    _script(eager, d0)
+    _script(checked, d1)
+    assert stops == [200] and checked.state.step == 400
+    assert len(traces[0]) == 400 // 13 and len(traces[1]) == 200 // 5
+    assert all(ke > 0.0 for ke in traces[0] + traces[1])
+    _assert_same(_snapshot(checked), _snapshot(eager), exact=device == "cpu")
+
+
 def test_callback_steps_eagerly_with_the_same_trajectory(device):
     """advance(n, callback) calls back after every step (steps 1..n, in order) and ends
     where the captured advance(n) ends."""
