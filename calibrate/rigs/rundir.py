@@ -67,7 +67,8 @@ def run_rig_folder(scene_path, *, device="cpu", out_dir, mode="new", coarse=None
     argv : list of str, optional
         The command line for provenance and the continue hint.
     on_check : callable, optional
-        ``on_check(driver)`` after every stage check (a :class:`~calibrate.rigs.stages.BatchDriver`).
+        ``on_check(driver)`` after every wake of the batch driver (a stage end, a pour, a snapshot or
+        a launch's worth of steps; a :class:`~calibrate.rigs.stages.BatchDriver`).
 
     Raises
     ------
