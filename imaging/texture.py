@@ -12,12 +12,19 @@ light, vignetting) or not (labels, tape, tools). Two cues are used together:
    threshold is found at all when the floor rows are not textured (an empty rig, a plain
    frame): then there is no material. Textured regions that do not connect to the floor
    (a printed label, tools on the wall) are dropped.
-2. **Colour.** The texture window smears the mask about two window widths beyond the
-   material; that outer band is decided by colour: a pixel is background when its colour
-   is within a tolerance of the background seen just outside the band (the nearest
-   pixel of sure background, so gradients and vignetting are followed). Where the
-   material's own colour cannot be told from the background's (white pellets on a white
-   wall) the band is left to texture alone.
+2. **Colour.** The texture window smears the mask a few pixels beyond the material; its
+   boundary band (the mask less the mask eroded by :data:`INNER_DEPTH` windows) is decided
+   by colour (:func:`boundary_by_colour`): a pixel is background when it is a blend of the
+   background seen outside (the nearest pixel of sure background, so gradients and
+   vignetting are followed) and the material inside it (the nearest pixel of the eroded
+   mask) with less than half of the material in it, so the boundary lies mid-edge also
+   where the background is as dark as sinter; a pixel that is no such blend (another
+   particle) is material. Deeper in, and where background and material differ by less
+   than :data:`MIN_EDGE_CONTRAST`, a pixel is background when its colour is within a
+   tolerance of the background's (this cuts a label or tool that the texture window
+   joined to the crest along its background-coloured gap). Where the material's own
+   colour mostly cannot be told from the background's (white pellets on a white wall)
+   only the blend rule is applied, and texture decides the rest.
 
 Holes enclosed by the material are filled: the scene cannot be seen through a bed, and
 dark gaps between particles are a matter for :func:`imaging.segment.segment_mixture`.
@@ -54,6 +61,18 @@ COLOUR_TOLERANCE = 0.10
 COLOUR_REACH = 40
 #: Share of the material's pixels that must differ from the background for the colour cue.
 MIN_COLOUR_SEPARATION = 0.8
+#: Depth (in texture window sigmas) of the mask's boundary band decided by the colour of
+#: the background against that of the material inside it (:func:`boundary_by_colour`):
+#: the texture at half the window reaches 4-5 px beyond the edge, so 7 px reaches about
+#: 2-3 px into the material.
+INNER_DEPTH = 7.0 / 3.0
+#: A band pixel is decided by colour only when it is a blend of the two colours: within this
+#: colour distance of the segment between them (a pellet next to sinter that is nearer to the
+#: edge is not, nor a sinter pixel darker than the wall next to a pellet).
+BLEND_TOLERANCE = 0.05
+#: Smallest colour distance of the background and the material inside the band for that
+#: decision; where they are closer, the tolerance rule (or texture) decides.
+MIN_EDGE_CONTRAST = 0.05
 
 
 def texture_energy(image, *, sigma=TEXTURE_SIGMA_PX):
@@ -218,8 +237,8 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
 
 
 def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):
-    """Cut the texture mask down to the pixels textured at half the window, less those whose
-    colour matches the background next to them (see the module docstring)."""
+    """Cut the texture mask down to the pixels textured at half the window, then decide its
+    boundary by colour (see the module docstring and :func:`boundary_by_colour`)."""
     fine_energy = texture_energy(rgb, sigma=0.5 * sigma)
     floor = float(np.median(fine_energy[-seed_rows:]))
     material = coarse & (fine_energy > np.sqrt(floor * max(float(np.percentile(fine_energy, 5)), 0.25 * MIN_TEXTURE)))
@@ -228,11 +247,90 @@ def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):
     if sure_background.sum() >= 0.01 * coarse.size and core.any():
         smooth = cv2.GaussianBlur(rgb, (0, 0), 1.0)
         reach, (ii, jj) = ndimage.distance_transform_edt(~sure_background, return_indices=True)
-        distance = np.linalg.norm(smooth - smooth[ii, jj], axis=2)
+        background = smooth[ii, jj]
+        distance = np.linalg.norm(smooth - background, axis=2)
         ring = core & ~ndimage.binary_erosion(core, structure=_disc(3 * sigma), border_value=1)
         separation = float(np.mean(distance[ring] > tolerance)) if ring.any() else 0.0
         log.debug("colour separation of material and background: %.3f", separation)
+        within = reach <= COLOUR_REACH * sigma
         if separation >= MIN_COLOUR_SEPARATION:
-            material &= ~((reach <= COLOUR_REACH * sigma) & (distance <= tolerance))
+            cut = within & (distance <= tolerance)
+        else:
+            cut = np.zeros_like(material)
+        # untextured particle interiors (holes of the fine mask) are decided with their edge
+        material = _floor_connected(material, seed_rows)
+        band, behind = boundary_by_colour(smooth, background, material, depth_px=INNER_DEPTH * sigma)
+        cut = np.where(band & within, behind, cut)
+        material &= ~cut
     material = morphology.remove_small_objects(material, max_size=int(4 * sigma * sigma), connectivity=2)
     return _floor_connected(material, seed_rows)
+
+
+def boundary_by_colour(smooth, background, material, *, depth_px, min_contrast=MIN_EDGE_CONTRAST):
+    """Which pixels of a texture mask's boundary band are background: those closer in colour
+    to the background behind them than to the material inside them.
+
+    The texture measure smears a mask a few pixels beyond the material (its window), and a
+    pixel on a blurred edge is a blend of the two colours. A pixel of the band (the mask
+    less the mask eroded by ``depth_px``) is compared with two colours: ``background`` (the
+    background colour next to it, e.g. of the nearest sure background) and the colour of
+    the nearest pixel of the eroded mask (the material on the inner side of the edge, so
+    the particle at the edge rather than a class average). It is background when its
+    projection on the line between the two lies on the background's half (blend weight
+    of the material <= 0.5), which puts the boundary mid-edge whatever the contrast, also
+    where the background is as dark as sinter. A pixel farther than
+    :data:`BLEND_TOLERANCE` from the segment between the two colours is no such blend (a
+    sinter rim darker than the wall with a pellet inside it, a pellet next to sinter
+    nearer to the edge) and is material. Where the two colours differ by less than
+    ``min_contrast`` the colour cannot tell; the pixel is left out of ``band`` (the
+    caller decides it).
+
+    Parameters
+    ----------
+    smooth : ndarray of float32, shape (H, W, 3)
+        RGB image in [0, 1], lightly smoothed (noise).
+    background : ndarray of float32, shape (H, W, 3)
+        Background colour per pixel.
+    material : ndarray of bool, shape (H, W)
+        Texture mask (reaching beyond the material).
+    depth_px : float
+        Erosion (px) of the mask to the material's own colour; more than the texture
+        window's reach beyond the edge.
+    min_contrast : float
+        Smallest colour distance (RGB in [0, 1]) of background and material for a decision.
+
+    Returns
+    -------
+    band : ndarray of bool, shape (H, W)
+        Pixels decided by colour (background and material apart by ``min_contrast``).
+    behind : ndarray of bool, shape (H, W)
+        Those of ``band`` that are background.
+
+    Examples
+    --------
+    >>> import cv2, numpy as np
+    >>> from imaging.texture import boundary_by_colour
+    >>> img = np.full((40, 60, 3), 0.25, np.float32); img[20:] = (0.9, 0.9, 0.9)  # pellets below a dark wall
+    >>> img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    >>> mask = np.zeros((40, 60), bool); mask[15:] = True  # texture reaching 5 px above the edge
+    >>> band, behind = boundary_by_colour(img, np.full_like(img, 0.25), mask, depth_px=7)
+    >>> int(np.argmax(~behind[:, 30] & mask[:, 30]))  # first material row: the edge
+    20
+    """
+    inner = ndimage.binary_erosion(material, structure=_disc(depth_px), border_value=1)
+    edge = material & ~inner
+    if not inner.any() or not edge.any():
+        return np.zeros_like(material), np.zeros_like(material)
+    _, (ii, jj) = ndimage.distance_transform_edt(~inner, return_indices=True)
+    rows, cols = np.nonzero(edge)
+    c, b = smooth[rows, cols], background[rows, cols]
+    step = smooth[ii[rows, cols], jj[rows, cols]] - b
+    contrast2 = np.einsum("ij,ij->i", step, step)
+    weight = np.einsum("ij,ij->i", c - b, step) / np.maximum(contrast2, 1e-12)
+    off_line = np.linalg.norm(c - b - np.clip(weight, 0, 1)[:, None] * step, axis=1)
+    decided = contrast2 >= min_contrast * min_contrast
+    band = np.zeros_like(material)
+    behind = np.zeros_like(material)
+    band[rows[decided], cols[decided]] = True
+    behind[rows[decided], cols[decided]] = (weight[decided] <= 0.5) & (off_line[decided] <= BLEND_TOLERANCE)
+    return band, behind

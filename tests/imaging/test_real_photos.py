@@ -85,10 +85,12 @@ def test_mixture_photo_without_plate_rsd_within_0_01():
 
 
 def test_mixture_against_a_wall_of_the_pellets_colour_is_suspect():
-    sample = mixture_image(seed=1)
-    photo = photo_like(sample, background="wall", objects=("crest", "toe"), jpeg_quality=90, gaps=True, seed=41)
+    # the --lighting row "off-white wall, no gaps, even light", seed 0
+    sample = mixture_image(seed=0)
+    photo = photo_like(sample, background="wall", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=140)
     result = measure_rsd(photo.image, mm_per_px=1.0)
-    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.01  # the outline is off: must not be ok
+    error = max(abs(result.rsd_pellet - photo.truth["rsd_pellet"]), abs(result.rsd_sinter - photo.truth["rsd_sinter"]))
+    assert error > 0.01  # the outline is off: must not be ok
     assert result.status == "suspect"
     assert any("colour of the background" in r for r in result.reasons)
 
@@ -242,12 +244,12 @@ def test_ledge_with_a_label_standing_on_the_crest_is_ok_within_1_degree():
 
 
 def test_heap_with_a_label_behind_its_apex_is_suspect():
-    # the label's top was taken for the apex: right flank off by 1.7 deg, and "ok" before the roof gate
-    sample = heap_image(left_deg=24.0, right_deg=38.5, apex_x=336, material="mixture", seed=51)
-    photo = photo_like(sample, background="wall", objects=("crest", "beside"), object_clearance=-30, gaps=True,
-                       jpeg_quality=75, vignette=0.3, seed=301)
+    # the label's top was taken for the apex, the flanks off by 2.5 deg (--sweep, off-white wall, heap 108)
+    sample = heap_image(left_deg=38.0, right_deg=28.0, apex_x=448, material="pellet", seed=1058)
+    photo = photo_like(sample, background="wall", objects=("toe", "beside", "crest"), object_clearance=-30, gaps=True,
+                       jpeg_quality=90, seed=1308)
     result = measure_aor(photo.image, kind="heap")
-    assert abs(result.aor_right_deg - 38.5) > 1.5
+    assert max(abs(result.aor_left_deg - 38.0), abs(result.aor_right_deg - 28.0)) > 1.5
     assert result.status == "suspect"
     assert any("above the two flanks' lines" in r for r in result.reasons)
 
@@ -281,9 +283,10 @@ def test_object_touching_the_material_is_within_target_or_suspect(kind, truth, w
 
 
 def test_heap_with_a_label_standing_on_its_apex_is_refitted_without_it():
-    sample = heap_image(left_deg=34.0, right_deg=31.0, apex_x=432, material="pellet", seed=56)
+    # --sweep, grey board, heap 16
+    sample = heap_image(left_deg=34.0, right_deg=31.0, apex_x=416, material="pellet", seed=1056)
     photo = photo_like(sample, background="board", objects=("crest", "beside"), object_clearance=0, gaps=True,
-                       jpeg_quality=75, seed=256)
+                       jpeg_quality=60, seed=1306)
     result = measure_aor(photo.image, kind="heap")
     assert result.status == "ok", result.reasons
     assert result.dropped_columns > 50  # the label's columns, left out of the fit
