@@ -4,8 +4,11 @@ The material is the textured region that touches the ROI's bottom rows (the rig 
 the background is whatever lies above it, smooth (a painted wall, a board, a gradient of
 light, vignetting) or not (labels, tape, tools). Two cues are used together:
 
-1. **Texture.** The local standard deviation of the luma (after a light blur that removes
-   sensor noise and JPEG blocks) over a Gaussian window of :data:`TEXTURE_SIGMA_PX`.
+1. **Texture.** The local standard deviation of the colour (RMS over the R, G and B
+   channels, after a light blur that removes sensor noise and JPEG blocks) over a Gaussian
+   window of :data:`TEXTURE_SIGMA_PX`; for grey content it equals that of the luma, and it
+   also sees particles that differ from the wall in hue only (neutral sinter against a
+   blue-grey wall of the same brightness, white pellets against an off-white wall).
    A bed of particles has it high everywhere (rims, shadows, particle-to-particle
    changes); a wall has it near the noise floor. The threshold lies halfway (on a log
    scale) between the texture of the floor rows and the smooth part of the ROI, and no
@@ -41,13 +44,12 @@ from skimage import morphology
 
 from imaging.errors import NoMaterialError
 from imaging.io import as_float
-from imaging.segment import luma
 
 log = logging.getLogger(__name__)
 
 #: Gaussian window (sigma, px at working resolution) of the local texture measure.
 TEXTURE_SIGMA_PX = 3.0
-#: Floor rows whose texture is below this (luma std in [0, 1]) hold no granular material.
+#: Floor rows whose texture is below this (colour std in [0, 1]) hold no granular material.
 MIN_TEXTURE = 0.02
 #: What to do when the floor is not textured enough for this method.
 NO_TEXTURE_ADVICE = ("if material is there (a bed of fine or dark particles such as sinter shows too little "
@@ -76,7 +78,11 @@ MIN_EDGE_CONTRAST = 0.05
 
 
 def texture_energy(image, *, sigma=TEXTURE_SIGMA_PX):
-    """Local standard deviation of the luma over a Gaussian window.
+    """Local standard deviation of the colour over a Gaussian window.
+
+    The RMS over the three channels of each channel's local standard deviation, after a
+    Gaussian blur of 1 px: the luma's for grey content, more where the colour changes at
+    constant brightness.
 
     Parameters
     ----------
@@ -99,11 +105,14 @@ def texture_energy(image, *, sigma=TEXTURE_SIGMA_PX):
     >>> chequer = np.indices((40, 40)).sum(axis=0) // 4 % 2
     >>> round(float(texture_energy(np.repeat(chequer[..., None], 3, 2).astype(np.float32))[20, 20]), 2)
     0.25
+    >>> hue = np.where(chequer[..., None] == 1, (0.20, 0.25, 0.30), (0.25, 0.24, 0.23)).astype(np.float32)
+    >>> round(float(texture_energy(hue)[20, 20]), 3)  # luma 0.241 and 0.242: only the hue changes
+    0.012
     """
-    y = cv2.GaussianBlur(luma(image), (0, 0), 1.0)
-    mean = cv2.GaussianBlur(y, (0, 0), sigma)
-    mean2 = cv2.GaussianBlur(y * y, (0, 0), sigma)
-    return np.sqrt(np.maximum(mean2 - mean * mean, 0.0))
+    rgb = cv2.GaussianBlur(as_float(image), (0, 0), 1.0)
+    mean = cv2.GaussianBlur(rgb, (0, 0), sigma)
+    mean2 = cv2.GaussianBlur(rgb * rgb, (0, 0), sigma)
+    return np.sqrt(np.maximum(mean2 - mean * mean, 0.0).mean(axis=2))
 
 
 def _seed_rows(height):

@@ -67,3 +67,13 @@ def test_mixture_on_a_gradient_wall_with_side_light_rsd_within_0_01(seed):
     assert result.status == "ok", result.reasons
     assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) < 0.01
     assert abs(result.rsd_sinter - photo.truth["rsd_sinter"]) < 0.01
+
+
+def test_sinter_as_dark_as_the_wall_is_kept_in_the_material():
+    # the wall's darkest corner has the sinter's luma and differs in hue only: with the luma's
+    # texture whole sinter particles there fell outside the outline (1.0 truth pixels per column
+    # missed, 0.66 with the boundary decided by colour; 0.27 with the colour's texture)
+    photo = _lit_gap_photo("gradient", 1)
+    mask = floor_material(photo.image)
+    truth = ndimage.binary_fill_holes(photo.labels > 0)
+    assert (truth & ~mask).sum() / truth.any(axis=0).sum() < 0.45

@@ -85,9 +85,10 @@ def test_mixture_photo_without_plate_rsd_within_0_01():
 
 
 def test_mixture_against_a_wall_of_the_pellets_colour_is_suspect():
-    # the --lighting row "off-white wall, no gaps, even light", seed 0
-    sample = mixture_image(seed=0)
-    photo = photo_like(sample, background="wall", objects=("crest", "toe"), blur=0.7, jpeg_quality=90, seed=140)
+    # the --lighting row "off-white wall, shadowed gaps, side light + vignetting 0.3", seed 2
+    sample = mixture_image(seed=2)
+    photo = photo_like(sample, background="wall", objects=("crest", "toe"), blur=1.0, jpeg_quality=75, gaps=True,
+                       vignette=0.3, side_light=0.3, seed=142)
     result = measure_rsd(photo.image, mm_per_px=1.0)
     error = max(abs(result.rsd_pellet - photo.truth["rsd_pellet"]), abs(result.rsd_sinter - photo.truth["rsd_sinter"]))
     assert error > 0.01  # the outline is off: must not be ok
