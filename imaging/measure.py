@@ -121,7 +121,7 @@ ROOF_MARGIN_COLUMNS = 3
 #: The heap refitted without them must agree with the first fit within this (deg) per flank.
 ROOF_AGREEMENT_DEG = 0.5
 #: ... and, with ``texture``, the outline contrast must reach this: generated off-white walls
-#: give 0.15-0.21 (their flanks are less certain: refits there came out 2 deg off), grey
+#: give 0.15-0.25 (their flanks are less certain: refits there came out 2 deg off), grey
 #: boards and a gradient wall 0.38 and more.
 ROOF_REFIT_MIN_CONTRAST = 0.3
 
