@@ -8,6 +8,7 @@ Run from the repository root (about 3 minutes on one core)::
     python -m tests.imaging.photo_accuracy --gaps     # RSD with shadowed gaps, screen and plate
     python -m tests.imaging.photo_accuracy --gaps --no-gaps  # the same photos without gaps
     python -m tests.imaging.photo_accuracy --lighting # RSD with side light and vignetting, 12 seeds
+    python -m tests.imaging.photo_accuracy --lighting --split --only "shadowed gaps"  # RSD error split per image
 
 Every image is measured with the defaults (``background="auto"``, no plate, no ROI), as a
 new user would. Error = |measured - truth| (heaps: the worse flank; RSD: the worse of
@@ -27,10 +28,13 @@ import numpy as np
 
 from imaging import measure_aor, measure_rsd
 from imaging.errors import ImagingError
-from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
+from imaging.measure import segment_image
+from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image, tile_truth
 
 #: With ``--gaps`` the clutter scene is measured with its plate (the table's rows never are).
 GAP_PLATES = False
+#: With ``--split`` every RSD row's per-image line adds the error split (see :func:`split_error`).
+SPLIT = False
 TARGET = {"ledge": 1.0, "heap": 1.5, "rsd": 0.01}
 SCENES = ("board", "wall", "gradient", "clutter")
 MATERIALS = ("pellet", "mixture", "sinter")
@@ -130,6 +134,30 @@ def rsd_cases(scene):
 
 
 
+def split_error(photo, plate=None):
+    """The RSD error of one photo split into its two sources, against the drawn labels.
+
+    "labels": the measured pellet/sinter labels where both the truth and the measurement
+    see a particle, the truth's labels elsewhere (the outline and the gaps as drawn);
+    "outline": the truth's labels inside the measured material (and gaps), nothing outside
+    it. Returns (labels, outline) as the signed errors of the pellet and sinter RSD (ddof 1,
+    the truth's tiles). The two need not add up to the whole error.
+    """
+    true = photo.labels
+    measured = segment_image(photo.image, plate=plate)
+    both = (true > 0) & (measured > 0)
+    labels_only = true.copy()
+    labels_only[both] = measured[both]
+    outline_only = np.where(measured > 0, true, 0).astype(np.uint8)
+    tile = photo.truth["tile_px"]
+
+    def errors(lab):
+        t = tile_truth(lab, tile_px=tile, min_occupancy=photo.truth["min_occupancy"])
+        return t["rsd_pellet"] - photo.truth["rsd_pellet"], t["rsd_sinter"] - photo.truth["rsd_sinter"]
+
+    return errors(labels_only), errors(outline_only)
+
+
 def measure(kind, truth, photo):
     """(error, status, code, seconds) of one image; code is the error class for a refusal."""
     start = time.perf_counter()
@@ -146,7 +174,13 @@ def measure(kind, truth, photo):
             error = max(abs(res.rsd_pellet - truth[0]), abs(res.rsd_sinter - truth[1]))
     except ImagingError as exc:
         return math.nan, "refused", exc.status, time.perf_counter() - start
-    return error, res.status, "; ".join(res.reasons), time.perf_counter() - start
+    seconds = time.perf_counter() - start
+    why = "; ".join(res.reasons)
+    if SPLIT and kind == "rsd":
+        (lp, ls), (op, os_) = split_error(photo, plate)
+        why = (f"P {res.rsd_pellet - truth[0]:+.4f} (labels {lp:+.4f}, outline {op:+.4f}), "
+               f"S {res.rsd_sinter - truth[1]:+.4f} (labels {ls:+.4f}, outline {os_:+.4f}) {why}")
+    return error, res.status, why, seconds
 
 
 def rows():
@@ -206,11 +240,15 @@ def main(argv=None):
                         help="RSD per scene with and without gaps, side light and vignetting instead (192 images)")
     parser.add_argument("--sweep", action="store_true",
                         help="the wider sweep of objects touching the material instead (160 ledges, 480 heaps)")
+    parser.add_argument("--split", action="store_true",
+                        help="with --rows: split each RSD error into the pellet/sinter labelling's and the outline's")
     args = parser.parse_args(argv)
     print("| kind | n | ok | max error, ok | rms, ok | wrong ok | suspect (max error) | refused | max s |")
     print("|---|---|---|---|---|---|---|---|---|")
-    global GAP_PLATES
+    global GAP_PLATES, SPLIT
     GAP_PLATES = args.gaps
+    SPLIT = args.split
+    args.rows = args.rows or args.split
     chosen = sweep_rows() if args.sweep else gap_rows(not args.no_gaps) if args.gaps else lighting_rows() if args.lighting else rows()
     for name, kind, cases in chosen:
         if args.only not in name:
@@ -227,7 +265,7 @@ def main(argv=None):
               f"{', '.join(f'{n} {c}' for c, n in sorted(refused.items())) or 0} | {seconds:.1f} |", flush=True)
         if args.rows:
             for i, (e, s, why, t) in enumerate(results):
-                print(f"    {i:2d} {_fmt(kind, e):>8s} {s:8s} {t:4.1f}s {why[:150]}")
+                print(f"    {i:2d} {_fmt(kind, e):>8s} {s:8s} {t:4.1f}s {why[:150 + 100 * SPLIT]}")
 
 
 if __name__ == "__main__":

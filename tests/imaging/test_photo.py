@@ -42,3 +42,25 @@ def test_photo_mixture_rsd_within_0_01(seed, scene):
     assert abs(result.rsd_pellet - sample.truth["rsd_pellet"]) < 0.01
     assert abs(result.rsd_sinter - sample.truth["rsd_sinter"]) < 0.01
     assert result.tiles_kept == sample.truth["tiles_kept"]
+
+
+def test_rsd_error_split_tells_the_labelling_from_the_outline(monkeypatch):
+    """photo_accuracy --split: pellets counted as sinter inside the true outline are a labelling
+    error only; material cut off the outline is an outline error only (against the drawn labels)."""
+    from tests.imaging import photo_accuracy
+
+    photo = photo_like(mixture_image(seed=3), background="green", seed=43, blur=0.7, jpeg_quality=90)
+    relabelled = photo.labels.copy()
+    block = relabelled[400:500, 300:400]
+    block[block == 1] = 2  # one tile's pellets taken for sinter
+    monkeypatch.setattr(photo_accuracy, "segment_image", lambda image, plate=None: relabelled)
+    (lp, ls), (op, os_) = photo_accuracy.split_error(photo)
+    assert abs(lp) > 0.01 and abs(ls) > 0.01
+    assert op == 0 and os_ == 0
+
+    cut = photo.labels.copy()
+    cut[400:500, 300:350] = 0  # half a tile left outside the outline
+    monkeypatch.setattr(photo_accuracy, "segment_image", lambda image, plate=None: cut)
+    (lp, ls), (op, os_) = photo_accuracy.split_error(photo)
+    assert lp == 0 and ls == 0
+    assert abs(op) > 0.001 or abs(os_) > 0.001
