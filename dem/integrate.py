@@ -227,6 +227,7 @@ STOP_NONE = 0
 STOP_DONE = 1  # TARGET reached
 STOP_BAD = 2  # a body became non-finite: the step was not taken (its output buffer is void)
 STOP_OVERFLOW = 3  # the neighbour list did not fit: the host grows it and goes on
+STOP_HOST = 4  # a device check asked for the host after a step (dem.settling): the run ends there
 _OVERFLOW = wp.constant(1)  # dem.collision.OVERFLOW
 
 

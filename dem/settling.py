@@ -16,7 +16,7 @@ steps up to the next check due (or the launch's end), then, if a check is due, l
 checks: one energy per body, one thread per world for the energy sum and the decision, one
 to close (the next check due, or a stop). A world that ended stops the run there, right
 after its check step, as the host's own check would: the solver's run record then says
-``STOP_BAD`` with ``HOST_STOP`` as its body and world, which
+``STOP_HOST``, the solver's result ``host_stop``, which
 :meth:`dem.simulation.Simulation.advance` takes as "return to the caller" (the steps are
 those of a run without checks: the same launches in the same order; the segments only
 change where the device loop pauses, never what a step does). Nothing is added per step.
@@ -38,7 +38,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .diagnostics import _body_energy_mass, world_bodies, world_ke
-from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, RUN, STOP, STOP_BAD, STOP_DONE, TARGET
+from .integrate import CLOCK, RUN, STOP, STOP_DONE, STOP_HOST, TARGET
 from .solver import Solver
 
 log = logging.getLogger(__name__)
@@ -46,7 +46,6 @@ log = logging.getLogger(__name__)
 RUNNING = 0  # how a world's check ended (``SettleChecks.ended``)
 SETTLED = 1
 TIME_CAP = 2
-HOST_STOP = -2  # body and world of the run record when a check ended (see the module's text)
 NO_CHECK = 2**31 - 1
 
 # slots of the segment record (int32)
@@ -177,10 +176,7 @@ def _close_checks(run: wp.array(dtype=wp.int32), seg: wp.array(dtype=wp.int32), 
         c = run[CLOCK]
         run[RUN] = 0
         run[TARGET] = c
-        run[STOP] = STOP_BAD
-        run[BAD_BODY] = HOST_STOP
-        run[BAD_WORLD] = HOST_STOP
-        run[BAD_STEP] = c
+        run[STOP] = STOP_HOST
 
 
 class SettleChecks:

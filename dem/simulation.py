@@ -3,7 +3,7 @@
 import logging
 
 from .control import Control
-from .settling import HOST_STOP, CheckedSolver
+from .settling import CheckedSolver
 from .solver import NonFiniteStateError, Solver, SolverOptions  # noqa: F401 (NonFiniteStateError: what advance raises)
 from .state import State
 
@@ -114,7 +114,7 @@ class Simulation:
             self.state, self._spare = res.state, res.spare
             remaining -= res.done
             e = res.error
-            if e is not None and e.body == HOST_STOP:
+            if res.host_stop:
                 if callback is not None:
                     callback(self.state)
                 return  # an attached check ended: the caller takes over

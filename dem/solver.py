@@ -24,7 +24,7 @@ import warp as wp
 from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
-from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_OVERFLOW, TARGET
+from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_HOST, STOP_OVERFLOW, TARGET
 from .launch import LaunchCache, StepPolicy
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
@@ -131,12 +131,13 @@ class SolverOptions:
 class RunResult:
     """What :meth:`Solver.run` did: ``state`` is the current state (the last finite one after
     a non-finite step), ``spare`` the other buffer, ``done`` the steps taken, ``error`` the
-    :class:`NonFiniteStateError` that stopped the run (None if it ran to the end)."""
+    :class:`NonFiniteStateError` that stopped the run (None if it ran to the end),
+    ``host_stop`` whether a device check ended the run early for the host (``STOP_HOST``)."""
 
-    __slots__ = ("state", "spare", "done", "error")
+    __slots__ = ("state", "spare", "done", "error", "host_stop")
 
-    def __init__(self, state, spare, done, error):
-        self.state, self.spare, self.done, self.error = state, spare, done, error
+    def __init__(self, state, spare, done, error, host_stop=False):
+        self.state, self.spare, self.done, self.error, self.host_stop = state, spare, done, error, host_stop
 
 
 class Solver:
@@ -435,6 +436,8 @@ class Solver:
                     f"world {world}, body {b}; the last finite state is kept (time step too large or overlapping "
                     "input?)", world, b, step)
                 return RunResult(state, spare, done, err)
+            if stop == STOP_HOST:
+                return RunResult(state, spare, done, None, host_stop=True)
             if stop == STOP_OVERFLOW:
                 self._recover(state, spare)
         return RunResult(state, spare, done, None)
