@@ -30,9 +30,8 @@ def _rotate_about(q: quat, L_b: vec3, axis: int, angle: real):
 
 
 @wp.func(inline=True)
-def isotropic_orientation(q: quat, w: vec3, dt: real):
-    """Orientation after dt of an isotropic body (a sphere) turning at w: the exact rotation
-    by w dt (series for sin and cos of small angles)."""
+def _spin(w: vec3, dt: real):
+    """The rotation by w dt as a quaternion (series for sin and cos of small angles)."""
     h = real(0.5) * dt
     a2 = wp.dot(w, w) * h * h  # (half angle)^2
     c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
@@ -41,10 +40,13 @@ def isotropic_orientation(q: quat, w: vec3, dt: real):
         a = wp.sqrt(a2)
         c = wp.cos(a)
         s = wp.sin(a) * h / a
-    p = quat(w[0] * s, w[1] * s, w[2] * s, c) * q
-    # renormalise by one Newton step for 1 / sqrt(|p|^2): |p| is 1 to round-off, so
-    # (3 - |p|^2) / 2 is 1 / |p| to second order in that round-off (no square root, no division)
-    return p * (real(1.5) - real(0.5) * wp.dot(p, p))
+    return quat(w[0] * s, w[1] * s, w[2] * s, c)
+
+
+@wp.func(inline=True)
+def isotropic_orientation(q: quat, w: vec3, dt: real):
+    """Orientation after dt of an isotropic body turning at w: the exact rotation by w dt."""
+    return wp.normalize(_spin(w, dt) * q)
 
 
 @wp.func(inline=True)
@@ -56,15 +58,7 @@ def sphere_orientation(q: quat, w: vec3, dt: real):
     dependency chain. A single sphere's orientation enters no force (its sphere sits at the
     body's centre, w = L / I), so only the orientation itself differs from ``normalize``, by
     round-off."""
-    h = real(0.5) * dt
-    a2 = wp.dot(w, w) * h * h  # (half angle)^2
-    c = real(1.0) - a2 * (real(0.5) - a2 * real(0.041666666666666664))
-    s = h * (real(1.0) - a2 * (real(0.16666666666666666) - a2 * real(0.008333333333333333)))
-    if a2 > real(1e-4):
-        a = wp.sqrt(a2)
-        c = wp.cos(a)
-        s = wp.sin(a) * h / a
-    p = quat(w[0] * s, w[1] * s, w[2] * s, c) * q
+    p = _spin(w, dt) * q
     return p * (real(1.5) - real(0.5) * wp.dot(p, p))
 
 
