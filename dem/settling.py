@@ -9,8 +9,8 @@ the step since which it is below the threshold, how it ended, and the energies o
 checks since the host last read them) and evaluates it in the run itself, so that the
 host is needed only when a world's check ends (settled or time cap), not at every check.
 
-How a run carries the checks. :class:`CheckedSolver` is the engine's solver with one
-change when checks are attached: the graph of a launch (:meth:`dem.solver.Solver.run`) is
+How a run carries the checks. Attached to the engine's solver
+(:meth:`dem.solver.Solver.attach`), they change one thing: the graph of a launch (:meth:`dem.solver.Solver.run`) is
 a loop of *segments* around the solver's own loop of two steps. Each segment runs the
 steps up to the next check due (or the launch's end), then, if a check is due, launches the
 checks: one energy per body, one thread per world for the energy sum and the decision, one
@@ -39,7 +39,6 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .diagnostics import _body_energy_mass, world_bodies, world_ke
 from .integrate import CLOCK, RUN, STOP, STOP_DONE, STOP_HOST, TARGET
-from .solver import Solver
 
 log = logging.getLogger(__name__)
 
@@ -250,7 +249,7 @@ class SettleChecks:
         self._e = wp.zeros(n, dtype=wp.float64, device=dev)
         self._m = wp.zeros(n, dtype=wp.float64, device=dev)
         self._wb = world_bodies(model)
-        self.solver = None  # the CheckedSolver it is attached to
+        self.solver = None  # the solver it is attached to
         self.reads = 0  # host reads (read()) so far
 
     # ---------------------------------------------------------------- host side
@@ -367,39 +366,3 @@ class SettleChecks:
                   self.trace_n, self.capacity, self._wb.start, self._wb.ids, self._e, self._m, self._stop])
         L.launch(_close_checks, 1, [solver._run, self.seg, self._outer, self.checked, self.next_check, self._stop,
                                     self.n_worlds])
-
-
-class CheckedSolver(Solver):
-    """:class:`dem.solver.Solver` whose runs carry a :class:`SettleChecks` when one is
-    attached (:attr:`checks`); without, it is the solver itself."""
-
-    def __init__(self, model, options=None):
-        super().__init__(model, options)
-        self.checks = None
-
-    def attach(self, checks):
-        """Carry ``checks`` in every run from now on (None: none); graphs are captured again."""
-        if checks is not None:
-            checks.solver = self
-        self.checks = checks
-        self._cache.clear()
-
-    def _graph(self, a, b, control):
-        if self.checks is None:
-            return super()._graph(a, b, control)
-        key = ("checks", id(a), id(b))
-        fp = self._fingerprint(a, b, control) + (id(self.checks.trace),)
-        hit = self._cache.graphs.get(key)
-        if hit is not None and hit[0] == fp:
-            return hit[1]
-        if hit is not None:
-            self._cache.clear()
-        ch = self.checks
-        graph = self._cache.capture(lambda: ch.issue(self, a, b, control))
-        self._cache.graphs[key] = (fp, graph, a, b)
-        return graph
-
-    def _eager(self, a, b, control, k: int):
-        if self.checks is None:
-            return super()._eager(a, b, control, k)
-        self.checks.issue(self, a, b, control)

@@ -3,7 +3,6 @@
 import logging
 
 from .control import Control
-from .settling import CheckedSolver
 from .solver import NonFiniteStateError, Solver, SolverOptions  # noqa: F401 (NonFiniteStateError: what advance raises)
 from .state import State
 
@@ -30,7 +29,7 @@ class Simulation:
 
     def __init__(self, model, state, options: SolverOptions | None = None):
         self.model = model
-        self.solver = CheckedSolver(model, options)
+        self.solver = Solver(model, options)
         self.state = state
         self._spare = State(model)
         self.control = Control(model)

@@ -161,6 +161,7 @@ class Solver:
         skin = opt.skin if opt.skin is not None else 0.4 * (model.min_radius or 1.0)
         self._cache = LaunchCache(model.device, block_dim=opt.block_dim)
         self.policy = StepPolicy(model.device, opt.graph_steps)
+        self.checks = None  # per-world checks carried in the runs (attach; dem.settling)
         self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache)
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
@@ -352,16 +353,32 @@ class Solver:
         return (p.capacity, p.nbr.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
                 b.pair_xi.ptr, b.pair_mr.ptr, id(control.arrays))
 
+    def attach(self, checks):
+        """Carry the per-world checks ``checks`` (a :class:`dem.settling.SettleChecks`; None:
+        none) in every run from now on; graphs are captured again."""
+        if checks is not None:
+            checks.solver = self
+        self.checks = checks
+        self._cache.clear()
+
+    def _issue(self, a, b, control):
+        """A launch's steps from ``a``: the loop of two steps a -> b -> a, or with checks
+        attached their segments around it (the graph's body, or eagerly the launches)."""
+        if self.checks is None:
+            self._cache.loop(self._run, self._two_steps, a=a, b=b, control=control)
+        else:
+            self.checks.issue(self, a, b, control)
+
     def _graph(self, a, b, control):
-        """The captured loop of steps from ``a`` (two steps a -> b -> a per iteration)."""
+        """The captured launch of steps from ``a`` (:meth:`_issue`)."""
         key = (id(a), id(b))
-        fp = self._fingerprint(a, b, control)
+        fp = self._fingerprint(a, b, control) + (None if self.checks is None else id(self.checks.trace),)
         hit = self._cache.graphs.get(key)
         if hit is not None and hit[0] == fp:
             return hit[1]
         if hit is not None:  # arrays were replaced: drop every recording that holds them
             self._cache.clear()
-        graph = self._cache.capture(lambda: self._cache.loop(self._run, self._two_steps, a=a, b=b, control=control))
+        graph = self._cache.capture(lambda: self._issue(a, b, control))
         self._cache.graphs[key] = (fp, graph, a, b)  # the states stay referenced: their ids stay unique
         return graph
 
@@ -443,7 +460,11 @@ class Solver:
         return RunResult(state, spare, done, None)
 
     def _eager(self, a, b, control, k: int):
-        """``k`` steps from ``a``, launched one by one (the run's record read after each)."""
+        """``k`` steps from ``a``, launched one by one (the run's record read after each);
+        with checks attached, their segments issued from Python."""
+        if self.checks is not None:
+            self._issue(a, b, control)
+            return
         for _ in range(k):
             self._step(a, b, control)
             if not self._read_run()[RUN]:
