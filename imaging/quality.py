@@ -139,10 +139,14 @@ def above_roof(result, *, grain_px=None):
     >>> int(above_roof(angle_of_repose(heap, kind="heap")).sum())
     30
     """
-    left, right = result.fits
     x, y = np.asarray(result.edge_x, float), np.asarray(result.edge_y, float)
-    roof = np.maximum(left.intercept + left.slope * x, right.intercept + right.slope * x)
-    return y < roof - _roof_tolerance(result, grain_px)
+    return y < _roof(result, x) - _roof_tolerance(result, grain_px)
+
+
+def _roof(result, x):
+    """The lower of the two flank lines at columns ``x`` (image rows grow downwards: the larger y)."""
+    left, right = result.fits
+    return np.maximum(left.intercept + left.slope * x, right.intercept + right.slope * x)
 
 
 def _roof_tolerance(result, grain_px):
@@ -153,9 +157,8 @@ def _above_roof(result, grain_px):
     above = above_roof(result, grain_px=grain_px)
     share = float(np.mean(above)) if above.size else 0.0
     if share > MAX_ABOVE_ROOF_SHARE:
-        left, right = result.fits
         x, y = result.edge_x[above], result.edge_y[above]
-        height = float(np.max(np.maximum(left.intercept + left.slope * x, right.intercept + right.slope * x) - y))
+        height = float(np.max(_roof(result, x) - y))
         return [f"the top edge rises above the two flanks' lines in {100 * share:.0f}% of its columns (up to "
                 f"{height:.0f} px; allowed {100 * MAX_ABOVE_ROOF_SHARE:.0f}% beyond "
                 f"{_roof_tolerance(result, grain_px):.1f} px): a heap cannot stand above its flanks (an object on "
