@@ -82,16 +82,8 @@ def advance_orientation(q: quat, L: vec3, inv_i: vec3, dt: real):
 
 
 @wp.func
-def _finite3(a: vec3):
-    return wp.isfinite(a[0]) and wp.isfinite(a[1]) and wp.isfinite(a[2])
-
-
-@wp.func
 def _outside(x: vec3, lo: vec3, hi: vec3):
     return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
-
-
-BLOCK = 32  # bodies per block of an earlier two-pass advance_bodies; tests/dem/test_fast_paths.py still sizes its mix by it
 
 
 @wp.func(inline=True)

@@ -395,9 +395,6 @@ class BatchDriver:
         self.checks.ensure_capacity(self.sim.solver.policy.host_steps // lim["interval"] + 2)
         self.checks.arm(w.world, step=w.wake, below_since=w.below_since, **lim)
 
-    def _on_device(self, w: WorldRun) -> bool:
-        return self.checks is not None and w.settling
-
     def _diverged(self, err):
         w = self.worlds[err.world]
         w.fail(self, str(err), step=err.step, body=err.body, world=err.world)

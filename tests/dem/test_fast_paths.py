@@ -13,7 +13,6 @@ import numpy as np
 
 from dem.builder import ModelBuilder
 from dem.clump import sinter_template
-from dem.integrate import BLOCK
 from dem.materials import Interaction, Material
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
@@ -63,7 +62,7 @@ def test_single_spheres_follow_the_closed_form_and_clumps_the_general_path(devic
     tpl = b.add_template("sinter", off, rad)
     spheres, clumps = [], []
     rng = np.random.default_rng(3)
-    n_pairs = BLOCK + 8
+    n_pairs = 40
     sphere_v = rng.uniform(-1.0, 1.0, (n_pairs, 3))
     sphere_w = rng.uniform(-60.0, 60.0, (n_pairs, 3))
     for i in range(n_pairs):
@@ -89,7 +88,7 @@ def test_single_spheres_follow_the_closed_form_and_clumps_the_general_path(devic
         r = np.concatenate([w / np.linalg.norm(w) * math.sin(angle / 2), [math.cos(angle / 2)]])
         assert np.allclose(s.orientations()[spheres[k]], _quat_mul(r, q0[k]), rtol=0, atol=1e-12)
 
-    for i in (0, 1, BLOCK - 1, BLOCK, n_pairs - 1):
+    for i in (0, 1, 31, 32, n_pairs - 1):
         ba, ma = _builder()
         wa = ba.add_world()
         ta = ba.add_template("sinter", off, rad)
