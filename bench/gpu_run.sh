@@ -7,7 +7,7 @@
 # Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
 # a carried .wcache/ (bench/aot_cuda.py) seeds it.
 # Limits and sizes through the environment: STEPS, STEPS8, STEPSW, WORLDS, T1, T32, T8, TW, TR, RIGS,
-# RIG_CAP, TT, TS, PYTEST_ARGS; B128=0 skips the 128-thread-block line. Runs are captured graphs
+# RIG_CAP, RIG_BATCH (e.g. 1,64: batch sizes of bench/rigs.py), TT, TS, PYTEST_ARGS; B128=0 skips the 128-thread-block line. Runs are captured graphs
 # (the default launch policy); the --eager lines are the same cases stepped from Python.
 set -uo pipefail
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 WARP_CACHE_PATH=${WARP_CACHE_PATH:-/tmp/warpcache}
@@ -53,6 +53,6 @@ if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
 fi
 if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
   for r in ${RIGS:-ledge bin bulk_density bin_mixture}; do
-    timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP}
+    timeout ${TR:-140} python3 bench/rigs.py -v --device cuda:0 --rigs $r ${RIG_CAP:+--cap $RIG_CAP} ${RIG_BATCH:+--batch $RIG_BATCH}
   done 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_rigs.log"
 fi
