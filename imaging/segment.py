@@ -14,6 +14,8 @@ uneven lighting; a flat-coloured screenshot has no such pixels. The blurred rim 
 a gap and a pellet passes through the sinter luma; its pixels go to the gap or the pellet,
 whichever they are closer to in luma, never to sinter (:func:`resolve_gap_rims`), over a
 rim width that follows the photo's measured blur (:func:`edge_spread_px`, :func:`rim_px`).
+A gap too thin for its blurred luma to reach the gap level is a thin dark valley; the
+pellet rims on its bright side are given back to the pellets (:func:`resolve_thin_valleys`).
 With the automatic threshold these decisions are made on the luma divided by the
 large-scale illumination (:func:`illumination_map`), so vignetting and side light do not
 move them.
@@ -361,6 +363,7 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     if gaps.any():
         spread = edge_spread_px(y, labels == PELLET, sinter & ~gaps, material)
         resolve_gap_rims(labels, y, gaps, radius_px=rim_px(spread))
+        resolve_thin_valleys(labels, y, radius_px=rim_px(spread))
     return labels
 
 
@@ -408,4 +411,50 @@ def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
     mid = 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
     labels[rim & (y > mid)] = PELLET
     labels[rim & (y <= mid)] = BACKGROUND
+    return labels
+
+
+def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX):
+    """Give the bright side of thin dark valleys next to pellets to the pellets.
+
+    A gap too narrow for its blurred luma to reach the gap level (:func:`dark_gaps`) shows
+    as a thin dark valley, and with a fixed pellet/sinter threshold the pellets' rims on
+    either side of it, darkened by the blur, are counted as sinter. A sinter-class
+    structure narrower than the rim (removed by an opening with a disc of ``radius_px``)
+    with a pellet within ``radius_px`` is such a valley; its pixels brighter than the
+    midpoint of the brightest and darkest luma within ``radius_px`` (the valley's half
+    depth, where a blurred edge lies) are pellet. The darker ones stay sinter: a thin
+    valley may as well be a sliver of sinter between pellets, whose half depth is where
+    the pellet/sinter threshold already puts its edges. ``labels`` is changed in place
+    and returned.
+
+    Parameters
+    ----------
+    labels : ndarray of uint8, shape (H, W)
+        Labels after :func:`resolve_gap_rims`.
+    y : ndarray of float32, shape (H, W)
+        Luma (normalised by the illumination where :func:`segment_mixture` does so).
+    radius_px : int
+        Rim half width, px (:func:`rim_px`); 0 leaves the labels as they are.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.segment import resolve_thin_valleys
+    >>> y = np.tile(np.array([0.9, 0.9, 0.9, 0.7, 0.45, 0.7, 0.9, 0.9, 0.9], np.float32), (9, 1))
+    >>> labels = np.where(y > 0.75, 1, 2).astype(np.uint8)
+    >>> resolve_thin_valleys(labels, y, radius_px=2)[4].tolist()
+    [1, 1, 1, 1, 2, 1, 1, 1, 1]
+    """
+    if radius_px <= 0:
+        return labels
+    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    sinter = (labels == SINTER).astype(np.uint8)
+    thin = (sinter > 0) & (cv2.morphologyEx(sinter, cv2.MORPH_OPEN, disc) == 0)
+    valley = thin & (cv2.dilate((labels == PELLET).astype(np.uint8), disc) > 0)
+    if not valley.any():
+        return labels
+    y = np.asarray(y, np.float32)
+    mid = 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
+    labels[valley & (y > mid)] = PELLET
     return labels
