@@ -122,6 +122,15 @@ class Model:
         sp.world = _arr(sphere_world, wp.int32, dev)
         sp.i_roll = _arr(i_roll, real, dev)
         self.spheres = sp
+        inv_i = (1.0 / inertia if len(inertia) else inertia).astype(np_real)
+        # every body a single sphere of the integration's fast path (dem.integrate._single_sphere:
+        # one sphere, isotropic inertia, offset 0), sphere index = body index: a state's sphere
+        # positions are then its body positions, one array (State)
+        self.spheres_are_bodies = bool(
+            self.n_spheres == self.n_bodies and np.all(h["body_sphere_count"] == 1)
+            and np.array_equal(h["body_sphere_start"], np.arange(self.n_bodies))
+            and not np.any(h["sphere_offset"]) and np.all(inv_i[:, 0] == inv_i[:, 1])
+            and np.all(inv_i[:, 1] == inv_i[:, 2]))
 
         lo = np.array([d[0] for d in b.world_domains], float)
         hi = np.array([d[1] for d in b.world_domains], float)

@@ -33,7 +33,10 @@ class State:
         k.body_w = wp.zeros(nb, dtype=vec3, device=dev)
         k.body_L = wp.zeros(nb, dtype=vec3, device=dev)
         k.body_active = wp.zeros(nb, dtype=wp.int32, device=dev)
-        k.sphere_x = wp.zeros(ns, dtype=vec3, device=dev)
+        # where every body is one sphere at its centre (Model.spheres_are_bodies), the sphere
+        # positions are the body positions: one array, which the integration writes once per
+        # body (it stores x to both names, the same address) and the contact kernels read once
+        k.sphere_x = k.body_x if model.spheres_are_bodies else wp.zeros(ns, dtype=vec3, device=dev)
         self.kin = k
         ld = Loads()
         ld.f = wp.zeros(nb, dtype=vec3, device=dev)
@@ -69,7 +72,7 @@ class State:
         st.kin.body_w.assign(wp.array(w, dtype=vec3, device=dev))
         st.kin.body_L.assign(wp.array(L, dtype=vec3, device=dev))
         st.kin.body_active.assign(wp.array(h["body_active"], dtype=wp.int32, device=dev))
-        if model.n_spheres:
+        if model.n_spheres and st.kin.sphere_x is not st.kin.body_x:
             sb = h["sphere_body"]
             xs = h["body_x"][sb] + np.einsum("nij,nj->ni", R[sb], h["sphere_offset"])
             st.kin.sphere_x.assign(wp.array(xs, dtype=vec3, device=dev))

@@ -119,3 +119,62 @@ def test_single_sphere_bodies_sit_at_their_centre_of_mass(device):
     assert np.all(model.spheres.offset.numpy() == 0.0)
     inv_i = model.bodies.inv_inertia.numpy()
     assert np.all(inv_i == inv_i[:, :1])
+
+
+def _pile(device, aliased: bool):
+    """64 spheres of two radii dropped with spins into a box of planes (pair and wall contacts,
+    friction and rolling); ``aliased`` False gives the model's states a sphere-position array of
+    their own, as a model with clumps has."""
+    from dem.state import State
+
+    b, m = _builder()
+    w = b.add_world(domain_lo=(-1.0, -1.0, -1.0), domain_hi=(1.0, 1.0, 1.0))
+    g = np.stack(np.meshgrid(*[np.arange(4)] * 3, indexing="ij"), -1).reshape(-1, 3)
+    rng = np.random.default_rng(3)
+    pos = (g + 0.5) * 2.1 * R + rng.uniform(-0.1, 0.1, (64, 3)) * R
+    radii = np.where(np.arange(64) % 3 == 0, 0.8 * R, R)
+    b.add_spheres(w, pos, radii, m, velocities=rng.uniform(-0.2, 0.2, (64, 3)), omegas=rng.uniform(-50, 50, (64, 3)))
+    side = 4 * 2.1 * R
+    for axis in range(3):
+        for s in (0, 1):
+            p = np.zeros(3)
+            p[axis] = s * side
+            nrm = np.zeros(3)
+            nrm[axis] = 1.0 - 2.0 * s
+            b.add_plane(w, p, nrm, m)
+    model, state = b.finalize(device)
+    if not aliased:
+        model.spheres_are_bodies = False
+        state = State.from_host(model, model.host)
+    return model, state
+
+
+def test_sphere_positions_are_the_body_positions_where_every_body_is_a_sphere(device):
+    """A model of single spheres only keeps one position array per state (sphere_x is body_x);
+    its trajectory (positions, orientations, velocities, loads, pair and wall history) is bit
+    for bit that of the same model with a separate sphere-position array. A model with a clump
+    keeps two arrays."""
+    model, state = _pile(device, True)
+    assert model.spheres_are_bodies and state.kin.sphere_x is state.kin.body_x
+    ref_model, ref_state = _pile(device, False)
+    assert ref_state.kin.sphere_x is not ref_state.kin.body_x
+    sims = [Simulation(mo, st, SolverOptions(dt=DT / 5)) for mo, st in ((model, state), (ref_model, ref_state))]
+    for sim in sims:
+        sim.advance(2000)
+    a, r = (s.state for s in sims)
+    assert a.kin.sphere_x is a.kin.body_x and sims[0]._spare.kin.sphere_x is sims[0]._spare.kin.body_x
+    assert np.array_equal(r.sphere_positions(), r.positions())
+    for name in ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active"):
+        assert np.array_equal(getattr(a.kin, name).numpy(), getattr(r.kin, name).numpy()), name
+    for got, ref in ((a.loads.f, r.loads.f), (a.loads.t, r.loads.t), (a.pair_xi, r.pair_xi), (a.pair_mr, r.pair_mr),
+                     (a.wall_hist.xi, r.wall_hist.xi), (a.wall_hist.count, r.wall_hist.count)):
+        assert np.array_equal(got.numpy(), ref.numpy())
+    assert np.count_nonzero(np.linalg.norm(a.pair_xi.numpy(), axis=1)) > 5  # sliding contacts were there
+    assert np.count_nonzero(a.wall_hist.count.numpy()) > 5
+
+    b, m = _builder()
+    w = b.add_world()
+    b.add_spheres(w, [(0.0, 0.0, 0.0)], [R], m)
+    _add_clump(b, w, b.add_template("sinter", *sinter_template()), m, 1)
+    mixed, st = b.finalize(device)
+    assert not mixed.spheres_are_bodies and st.kin.sphere_x is not st.kin.body_x
