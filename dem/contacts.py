@@ -31,6 +31,18 @@ ROUND_MARGIN = 1e-10 if PRECISION == "float64" else 1e-5
 _APART = wp.constant(real(1.0 + ROUND_MARGIN))
 
 
+@wp.struct
+class NearRecords:
+    """The spheres of the near-wall list, in list order (entry m): body, world, radius, number
+    of candidate walls (-1: every wall of the world) and the candidates (MAXCAND per entry)."""
+
+    body: wp.array(dtype=wp.int32)
+    world: wp.array(dtype=wp.int32)
+    radius: wp.array(dtype=real)
+    ncand: wp.array(dtype=wp.int32)
+    cand: wp.array(dtype=wp.int32)
+
+
 @wp.kernel
 def pair_forces(
     kin: Kinematics,
@@ -299,15 +311,14 @@ def _mesh_triangle(wa: Walls, k: int, f: int):
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contacts_with_wall(
-    s: int, k: int, reach: real, apply: int, nslot: int,
+    s: int, r: real, k: int, reach: real, apply: int, nslot: int,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
-    """Find the contacts of sphere s with wall k closer than ``reach`` (centre to surface).
-    With ``apply`` the contacts (reach = radius) exert forces and fill history slots;
+    """Find the contacts of sphere s (radius r) with wall k closer than ``reach`` (centre to
+    surface). With ``apply`` the contacts (reach = radius) exert forces and fill history slots;
     returns nslot plus the number found."""
     x = kin.sphere_x[s]
-    r = sp.radius[s]
     xl = x
     if wa.moving[k] != 0:
         pivot = wa.pivot[k]
@@ -428,7 +439,7 @@ def wall_candidates(
             if wa.moving[k] != 0 and wa.extent[k] < real(0.0) and wa.rot_count[k] > 0:
                 near = 1  # a turning unbounded plane: no travel bound, always a candidate
             else:
-                near = _contacts_with_wall(s, k, r + skin, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads)
+                near = _contacts_with_wall(s, r, k, r + skin, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads)
             if near > 0:
                 if n < MAXCAND:
                     cand[s * MAXCAND + n] = k
@@ -442,39 +453,60 @@ def wall_candidates(
 def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
-    near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), cand: wp.array(dtype=wp.int32),
-    ncand: wp.array(dtype=wp.int32), ctl: Prescribed, capacity: int, chunk: int,
+    near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), nr: NearRecords, ctl: Prescribed,
+    capacity: int, chunk: int,
 ):
-    """Wall contacts of the spheres listed in ``near`` (those with nearby walls); launched
-    over the list's ``capacity``, the threads past ``near_count[0]`` do nothing. Spheres of
-    frozen worlds keep their wall history and exert nothing; walls taken out of the run
+    """Wall contacts of the spheres listed in ``near`` (those with nearby walls), with what the
+    step needs of each at hand in ``nr`` (:func:`near_wall_records`, in list order: a sphere
+    without a contact touches only its position, its body's activity and its history count);
+    launched over the list's ``capacity``, the threads past ``near_count[0]`` do nothing. Spheres
+    of frozen worlds keep their wall history and exert nothing; walls taken out of the run
     (``ctl.wall_enabled``) are in no candidate list and skipped when every wall is checked."""
     first = wp.tid() * chunk
     for m in range(first, wp.min(first + chunk, wp.min(near_count[0], capacity))):
         s = near[m]
-        nc = ncand[s]
+        nc = nr.ncand[m]
+        world = nr.world[m]
         nslot = int(0)
-        if ctl.world_frozen[sp.world[s]] != 0:
+        if ctl.world_frozen[world] != 0:
             nslot = hist_in.count[s]
             for q in range(s * MAXWC, s * MAXWC + nslot):
                 hist_out.wall[q] = hist_in.wall[q]
                 hist_out.sub[q] = hist_in.sub[q]
                 hist_out.xi[q] = hist_in.xi[q]
                 hist_out.mr[q] = hist_in.mr[q]
-        elif kin.body_active[sp.body[s]] != 0:
-            r = sp.radius[s]
+        elif kin.body_active[nr.body[m]] != 0:
+            r = nr.radius[m]
             if nc > 0:
                 for c in range(nc):
-                    nslot = _contacts_with_wall(s, cand[s * MAXCAND + c], r, 1, nslot, kin, sp, bo, pp, wa, hist_in,
-                                                hist_out, dt, opt, loads)
+                    nslot = _contacts_with_wall(s, r, nr.cand[m * MAXCAND + c], r, 1, nslot, kin, sp, bo, pp, wa,
+                                                hist_in, hist_out, dt, opt, loads)
             else:
-                world = sp.world[s]
                 k0 = wa.world_start[world]
                 for k in range(k0, k0 + wa.world_count[world]):
                     if ctl.wall_enabled[k] != 0:
-                        nslot = _contacts_with_wall(s, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt,
-                                                    opt, loads)
+                        nslot = _contacts_with_wall(s, r, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
+                                                    dt, opt, loads)
         hist_out.count[s] = wp.min(nslot, MAXWC)
+
+
+@wp.kernel
+def near_wall_records(near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), sp: Spheres,
+                      cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32), nr: NearRecords):
+    """What wall_forces reads of the m-th sphere of the near-wall list, in list order (derived
+    from ``near``, ``cand`` and ``ncand``, which are indexed by sphere: one record per list
+    entry instead of a gather from five arrays per step)."""
+    m = wp.tid()
+    if m >= near_count[0]:
+        return
+    s = near[m]
+    nr.body[m] = sp.body[s]
+    nr.world[m] = sp.world[s]
+    nr.radius[m] = sp.radius[s]
+    nc = ncand[s]
+    nr.ncand[m] = nc
+    for c in range(wp.max(nc, 0)):
+        nr.cand[m * MAXCAND + c] = cand[s * MAXCAND + c]
 
 
 @wp.kernel

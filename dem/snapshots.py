@@ -281,6 +281,7 @@ def restore(sim, path, step: int | None = None):
         put(sv.wall_ncand, r["wall_ncand"])
         put(sv.near, r["near"])
         sv.near_count.assign(np.array([int(r.attrs["n_near"])], dtype=np.int32))
+        sv.near_wall_records()
         sv._rebuild = bool(r.attrs["rebuild_pending"])
         sv._forces_valid = bool(r.attrs["forces_valid"])
         sv._cache.clear()

@@ -182,6 +182,12 @@ class Solver:
         self._near_pos = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.near = wp.zeros(max(model.n_spheres, 1), dtype=wp.int32, device=dev)
         self.near_count = wp.zeros(1, dtype=wp.int32, device=dev)
+        nr = contacts.NearRecords()  # the list's entries as wall_forces reads them (near_wall_records)
+        cap = max(model.n_spheres, 1)
+        nr.body, nr.world, nr.ncand = (wp.zeros(cap, dtype=wp.int32, device=dev) for _ in range(3))
+        nr.radius = wp.zeros(cap, dtype=model.spheres.radius.dtype, device=dev)
+        nr.cand = wp.zeros(cap * contacts.MAX_WALL_CANDIDATES, dtype=wp.int32, device=dev)
+        self.near_records = nr
         # per-step flags (FLAG_REBUILD is also the condition of the next step's rebuild), whether
         # the loads of the current state must be computed (velocity Verlet), the run's record
         self._flags = wp.array([1, integrate.NO_BAD_BODY, 0, 0], dtype=wp.int32, device=dev)
@@ -261,6 +267,16 @@ class Solver:
             L.launch(contacts.near_wall_flags, ns, [self.wall_ncand, self._near_flag, state.wall_hist, spare.wall_hist])
             L.scan(self._near_flag, self._near_pos)
             L.launch(contacts.near_wall_scatter, ns, [self._near_flag, self._near_pos, self.near, self.near_count])
+            self.near_wall_records()
+
+    def near_wall_records(self):
+        """Renew the near-wall list's records (after the list or the candidates changed: a
+        rebuild, a restored snapshot)."""
+        m = self.model
+        if m.n_walls and m.n_spheres:
+            self._cache.launch(contacts.near_wall_records, m.n_spheres,
+                               [self.near, self.near_count, m.spheres, self.wall_cand, self.wall_ncand,
+                                self.near_records])
 
     @property
     def n_near(self) -> int:
@@ -287,7 +303,7 @@ class Solver:
             self._cache.chunked(contacts.wall_forces, m.n_spheres,
                            [kin_state.kin, m.spheres, m.bodies, m.pairs, m.walls, hist_in.wall_hist, hist_out.wall_hist,
                             self.dt, self.contact_options, loads_state.loads, self.near, self.near_count,
-                            self.wall_cand, self.wall_ncand, control.arrays])
+                            self.near_records, control.arrays])
 
     # ---------------------------------------------------------------- one step, as device work
     def _step(self, state_in, state_out, control):

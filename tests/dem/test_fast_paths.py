@@ -178,3 +178,25 @@ def test_sphere_positions_are_the_body_positions_where_every_body_is_a_sphere(de
     _add_clump(b, w, b.add_template("sinter", *sinter_template()), m, 1)
     mixed, st = b.finalize(device)
     assert not mixed.spheres_are_bodies and st.kin.sphere_x is not st.kin.body_x
+
+
+def test_near_wall_records_follow_the_near_wall_list(device):
+    """wall_forces reads each near-wall sphere's body, world, radius and candidate walls from the
+    records in list order (dem.contacts.near_wall_records): after a run with list rebuilds they
+    are those of the list's spheres."""
+    model, state = _pile(device, True)
+    sim = Simulation(model, state, SolverOptions(dt=DT / 5))
+    sim.advance(1500)
+    sv = sim.solver
+    n = sv.n_near
+    assert n > 10 and sv.pairs.builds > 1
+    near = sv.near.numpy()[:n]
+    nr = sv.near_records
+    assert np.array_equal(nr.body.numpy()[:n], model.spheres.body.numpy()[near])
+    assert np.array_equal(nr.world.numpy()[:n], model.spheres.world.numpy()[near])
+    assert np.array_equal(nr.radius.numpy()[:n], model.spheres.radius.numpy()[near])
+    nc = sv.wall_ncand.numpy()[near]
+    assert np.array_equal(nr.ncand.numpy()[:n], nc)
+    slots = np.arange(n * 8).reshape(n, 8) % 8 < np.maximum(nc, 0)[:, None]
+    assert np.array_equal(nr.cand.numpy()[:n * 8].reshape(n, 8)[slots],
+                          sv.wall_cand.numpy().reshape(-1, 8)[near][slots])
