@@ -61,7 +61,7 @@ def _fingerprint(sim, prefix: str) -> dict:
     out = {
         "x": st.kin.body_x.numpy(), "q": st.kin.body_q.numpy(), "v": st.kin.body_v.numpy(),
         "L": st.kin.body_L.numpy(), "f": st.loads.f.numpy(), "t": st.loads.t.numpy(),
-        "wall_xi": st.wall_hist.xi.numpy(), "wall_count": st.wall_hist.count.numpy(),
+        "wall_xi": st.wall_history()["xi"], "wall_count": st.wall_hist.count.numpy(),
         "pairs": p.pairs(), "pair_xi": st.pair_xi.numpy()[: p.total], "pair_mr": st.pair_mr.numpy()[: p.total],
         "builds": np.array([p.builds]),
     }

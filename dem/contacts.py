@@ -257,11 +257,11 @@ def _wall_contact(
     zero = vec3(real(0.0), real(0.0), real(0.0))
     xi_old = zero
     mr_old = zero
-    base = s * MAXWC
+    ns = hist_in.count.shape[0]  # slot m of sphere s at m * ns + s (dem.layout.WallHistory)
     for m in range(hist_in.count[s]):
-        if hist_in.wall[base + m] == k and hist_in.sub[base + m] == sub:
-            xi_old = hist_in.xi[base + m]
-            mr_old = hist_in.mr[base + m]
+        if hist_in.wall[m * ns + s] == k and hist_in.sub[m * ns + s] == sub:
+            xi_old = hist_in.xi[m * ns + s]
+            mr_old = hist_in.mr[m * ns + s]
     M = pp.n_materials
     mat_i = sp.material[s]
     mat_w = wa.material[k]
@@ -274,10 +274,10 @@ def _wall_contact(
     wp.atomic_add(loads.t, b, wp.cross(arm, f) + mroll)
     wp.atomic_add(wa.force, k, -f)
     if nslot < MAXWC:
-        hist_out.wall[base + nslot] = k
-        hist_out.sub[base + nslot] = sub
-        hist_out.xi[base + nslot] = xi_new
-        hist_out.mr[base + nslot] = mr_new
+        hist_out.wall[nslot * ns + s] = k
+        hist_out.sub[nslot * ns + s] = sub
+        hist_out.xi[nslot * ns + s] = xi_new
+        hist_out.mr[nslot * ns + s] = mr_new
 
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
@@ -470,7 +470,8 @@ def wall_forces(
         nslot = int(0)
         if ctl.world_frozen[world] != 0:
             nslot = hist_in.count[s]
-            for q in range(s * MAXWC, s * MAXWC + nslot):
+            for m_slot in range(nslot):
+                q = m_slot * hist_in.count.shape[0] + s
                 hist_out.wall[q] = hist_in.wall[q]
                 hist_out.sub[q] = hist_in.sub[q]
                 hist_out.xi[q] = hist_in.xi[q]

@@ -116,7 +116,10 @@ class Walls:
 
 @wp.struct
 class WallHistory:
-    """Per-sphere slots of wall contacts: (wall, sub-element) key and stored springs."""
+    """Per-sphere slots of wall contacts: (wall, sub-element) key and stored springs. Slot m of
+    sphere s is entry m * n_spheres + s (slot-major: the first slots of neighbouring spheres, the
+    ones a wall's contacts use, share cache lines); :meth:`dem.state.State.wall_history` gives
+    them sphere by sphere."""
 
     count: wp.array(dtype=wp.int32)  # slots in use per sphere
     wall: wp.array(dtype=wp.int32)

@@ -119,12 +119,12 @@ class SnapshotWriter:
         n_pairs = p.total
         data = {
             "loads_f": st.loads.f, "loads_t": st.loads.t,
-            "wall_count": st.wall_hist.count, "wall_id": st.wall_hist.wall, "wall_sub": st.wall_hist.sub,
-            "wall_xi": st.wall_hist.xi, "wall_mr": st.wall_hist.mr,
             "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref,
             "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
         }
         data = {key: arr.numpy() for key, arr in data.items()}
+        wh = st.wall_history()  # sphere by sphere, as the file keeps them
+        data.update(wall_count=wh["count"], wall_id=wh["wall"], wall_sub=wh["sub"], wall_xi=wh["xi"], wall_mr=wh["mr"])
         # the listed pairs only, not the rest of the list's capacity
         data.update(pair_nbr=p.nbr.numpy()[:n_pairs], pair_xi=st.pair_xi.numpy()[:n_pairs],
                     pair_mr=st.pair_mr.numpy()[:n_pairs])
@@ -250,10 +250,9 @@ def restore(sim, path, step: int | None = None):
                          ("removed", st.removed)):
             put(arr, g[key])
         r = g["restart"]
-        for key, arr in (("loads_f", st.loads.f), ("loads_t", st.loads.t), ("wall_count", st.wall_hist.count),
-                         ("wall_id", st.wall_hist.wall), ("wall_sub", st.wall_hist.sub), ("wall_xi", st.wall_hist.xi),
-                         ("wall_mr", st.wall_hist.mr)):
+        for key, arr in (("loads_f", st.loads.f), ("loads_t", st.loads.t)):
             put(arr, r[key])
+        st.set_wall_history(*(r[key][()] for key in ("wall_count", "wall_id", "wall_sub", "wall_xi", "wall_mr")))
         if "control" in r:  # files of format versions before the control was saved: defaults
             sim.control.from_host({k: r["control"][k][()] for k in r["control"]})
         sv = sim.solver

@@ -78,6 +78,28 @@ class State:
             st.kin.sphere_x.assign(wp.array(xs, dtype=vec3, device=dev))
         return st
 
+    def wall_history(self) -> dict:
+        """The wall-contact slots on the host, sphere by sphere (entry s * MAX_WALL_CONTACTS + m
+        for slot m of sphere s; the device keeps them slot-major, see
+        :class:`dem.layout.WallHistory`): ``count`` (S,), ``wall``, ``sub`` (S * slots,), ``xi``,
+        ``mr`` (S * slots, 3)."""
+        wh, ns = self.wall_hist, self.n_spheres
+        out = {"count": wh.count.numpy().copy()}
+        for name in ("wall", "sub", "xi", "mr"):
+            a = getattr(wh, name).numpy()
+            out[name] = np.ascontiguousarray(a.reshape((MAX_WALL_CONTACTS, ns) + a.shape[1:]).swapaxes(0, 1)).reshape(a.shape)
+        return out
+
+    def set_wall_history(self, count, wall, sub, xi, mr):
+        """Set the wall-contact slots from host arrays laid out as :meth:`wall_history` gives them."""
+        wh, ns = self.wall_hist, self.n_spheres
+        wh.count.assign(np.asarray(count, dtype=np.int32))
+        for name, a in (("wall", wall), ("sub", sub), ("xi", xi), ("mr", mr)):
+            dst = getattr(wh, name)
+            a = np.asarray(a)
+            a = np.ascontiguousarray(a.reshape((ns, MAX_WALL_CONTACTS) + a.shape[1:]).swapaxes(0, 1)).reshape(a.shape)
+            dst.assign(wp.array(a, dtype=dst.dtype, device=self.device))
+
     def ensure_pair_capacity(self, n: int, keep: bool = False):
         """Grow the pair-history arrays to hold at least ``n`` entries (the neighbour list's
         capacity); their contents are kept only with ``keep``. Does nothing (allocates

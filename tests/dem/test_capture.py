@@ -63,7 +63,7 @@ def _snapshot(sim):
     n = sim.solver.pairs.total
     out = dict(x=st.positions(), q=st.orientations(), v=st.velocities(), w=st.angular_velocities(),
                xs=st.sphere_positions(), f=st.loads.f.numpy(), xi=st.pair_xi.numpy()[:n], mr=st.pair_mr.numpy()[:n],
-               wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_hist.xi.numpy(),
+               wall_count=st.wall_hist.count.numpy(), wall_xi=st.wall_history()["xi"],
                active=st.active(), removed=st.removed_counts())
     out = {k: np.array(v, copy=True) for k, v in out.items()}  # on the CPU .numpy() is a view of the live buffer
     slots = MAX_WALL_CONTACTS

@@ -200,3 +200,28 @@ def test_near_wall_records_follow_the_near_wall_list(device):
     slots = np.arange(n * 8).reshape(n, 8) % 8 < np.maximum(nc, 0)[:, None]
     assert np.array_equal(nr.cand.numpy()[:n * 8].reshape(n, 8)[slots],
                           sv.wall_cand.numpy().reshape(-1, 8)[near][slots])
+
+
+def test_wall_history_is_slot_major_on_the_device_and_sphere_major_on_the_host(device):
+    """The device keeps slot m of sphere s at m * n_spheres + s; State.wall_history gives the
+    slots sphere by sphere (s * slots + m, as snapshot files keep them) and set_wall_history
+    takes them back unchanged."""
+    from dem.state import MAX_WALL_CONTACTS as SLOTS
+
+    model, state = _pile(device, True)
+    sim = Simulation(model, state, SolverOptions(dt=DT / 5))
+    sim.advance(1500)
+    st = sim.state
+    ns = model.n_spheres
+    wh = st.wall_history()
+    raw = {name: getattr(st.wall_hist, name).numpy().copy() for name in ("wall", "sub", "xi", "mr")}
+    count = wh["count"]
+    assert np.count_nonzero(count) > 5 and count.max() >= 2  # a sphere in a corner: two slots
+    for s in np.nonzero(count)[0]:
+        for m in range(count[s]):
+            for name in raw:
+                assert np.array_equal(wh[name][s * SLOTS + m], raw[name][m * ns + s])
+        assert set(wh["wall"][s * SLOTS:s * SLOTS + count[s]]) <= set(range(model.n_walls))
+    st.set_wall_history(wh["count"], wh["wall"], wh["sub"], wh["xi"], wh["mr"])
+    for name in raw:
+        assert np.array_equal(getattr(st.wall_hist, name).numpy(), raw[name])
