@@ -86,13 +86,14 @@ def pair_forces(
             continue
         x_i = kin.sphere_x[i]
         r_i = sp.radius[i]
-        X_i = kin.body_x[bi]
-        v_bi = kin.body_v[bi]
-        w_bi = kin.body_w[bi]
-        m_i = bo.mass[bi]
-        ir_i = sp.i_roll[i]
-        mat_i = sp.material[i]
-        row = (sp.world[i] * M + mat_i) * M
+        # the owner's body data, read at its first contact (most owners have none)
+        X_i = zero
+        v_bi = zero
+        w_bi = zero
+        m_i = real(0.0)
+        ir_i = real(0.0)
+        mat_i = int(0)
+        row = int(0)
         f_sum = zero
         t_sum = zero
         touched = int(0)
@@ -121,6 +122,14 @@ def pair_forces(
                 xi_out[k] = zero
                 mr_out[k] = zero
                 continue
+            if touched == 0:
+                X_i = kin.body_x[bi]
+                v_bi = kin.body_v[bi]
+                w_bi = kin.body_w[bi]
+                m_i = bo.mass[bi]
+                ir_i = sp.i_roll[i]
+                mat_i = sp.material[i]
+                row = (sp.world[i] * M + mat_i) * M
             n = d / dist
             c_i = r_i - real(0.5) * delta
             c_j = r_j - real(0.5) * delta
