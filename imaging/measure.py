@@ -18,15 +18,15 @@ import numpy as np
 from imaging.background import GREEN, METHODS, choose_method, replace_background
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
 from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
-from imaging.mixing import DEFAULT_DDOF, RsdResult, mixing_indices
+from imaging.mixing import DEFAULT_DDOF, RsdResult, labelling_noise_variance, mixing_indices
 from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, blur_reasons, is_grayscale,
                              material_reasons, outline_contrast, outline_reasons)
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
 from imaging.texture import floor_components
-from imaging.segment import (BACKGROUND, PELLET, SINTER, edge_spread_px, luma, segment_material,
-                             segment_mixture)
+from imaging.segment import (BACKGROUND, PELLET, SINTER, _segment_mixture, edge_spread_px, luma,
+                             segment_material, segment_mixture)
 from imaging.tiles import DEFAULT_MIN_OCCUPANCY, DEFAULT_TILE_MM, tile_fractions
 
 #: Pellets and sinter must differ by this much in mean luma to count as two components.
@@ -231,7 +231,9 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
 
 
 def _labels(seg, threshold):
-    labels = segment_mixture(seg.green, material=seg.material, threshold=threshold)
+    """Working-resolution labels, with the luma and threshold (map) they were decided on."""
+    labels, decided_y, decided_threshold = _segment_mixture(seg.green, material=seg.material, threshold=threshold,
+                                                            material_threshold=None, block_px=None, min_size=0)
     pellet, sinter = np.count_nonzero(labels == PELLET), np.count_nonzero(labels == SINTER)
     share = min(pellet, sinter) / max(1, pellet + sinter)
     y = luma(seg.green)
@@ -241,7 +243,7 @@ def _labels(seg, threshold):
             f"the material does not hold two distinguishable components (smaller share {share:.3f}, "
             f"luma contrast {contrast:.3f}; need >= {MIN_COMPONENT_SHARE:g} and >= {MIN_MIXTURE_CONTRAST:g})"
         )
-    return labels
+    return labels, decided_y, decided_threshold
 
 
 def segment_image(image, *, roi=None, background="auto", plate=None, key_colour=GREEN, tolerance=None,
@@ -282,9 +284,12 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     Returns
     -------
     RsdResult
-        Tile edges in full-image pixels; ``status`` ``"ok"`` or ``"suspect"`` (material
-        filling the ROI or nearly absent, a grayscale image, pellets of the background's
-        colour along an outline found by texture), and the settings used.
+        Both RSDs have the image's labelling-noise variance subtracted from the variance
+        between tiles (:func:`imaging.mixing.labelling_noise_variance`; recorded as
+        ``labelling_noise_sd``, 0 for a sharp screenshot). Tile edges in full-image
+        pixels; ``status`` ``"ok"`` or ``"suspect"`` (material filling the ROI or nearly
+        absent, a grayscale image, pellets of the background's colour along an outline
+        found by texture), and the settings used.
 
     Raises
     ------
@@ -303,12 +308,20 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     scale = check_mm_per_px(mm_per_px)
     seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
                      tolerance=tolerance, threshold=material_threshold, min_size=min_size)
-    work_labels = _labels(seg, threshold)
+    work_labels, decided_y, decided_threshold = _labels(seg, threshold)
     labels = seg.full_labels(work_labels)
     x0, y0 = (0, 0) if roi is None else (roi.x0, roi.y0)
     origin = (origin_mm[0] - x0 * scale, origin_mm[1] - y0 * scale)
     tiles = tile_fractions(labels, mm_per_px=scale, tile_mm=tile_mm, origin_mm=origin, min_occupancy=min_occupancy)
-    result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile)
+    noise_var = 0.0
+    if tiles.kept.any():
+        work_h, work_w = work_labels.shape
+        noise_var = labelling_noise_variance(
+            decided_y, decided_threshold, work_labels, kept=tiles.kept,
+            x_edges=np.round(tiles.x_edges * work_w / labels.shape[1]).astype(int).clip(0, work_w),
+            y_edges=np.round(tiles.y_edges * work_h / labels.shape[0]).astype(int).clip(0, work_h))
+    result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile,
+                                       noise_var=noise_var)
     reasons = material_reasons(labels != BACKGROUND)
     if seg.method == "texture":
         reasons += outline_reasons(seg.work, work_labels)

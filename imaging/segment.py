@@ -334,6 +334,12 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
     >>> np.bincount(segment_mixture(img).ravel()).tolist()
     [100, 100, 100]
     """
+    return _segment_mixture(image, material=material, threshold=threshold, material_threshold=material_threshold,
+                            block_px=block_px, min_size=min_size)[0]
+
+
+def _segment_mixture(image, *, material, threshold, material_threshold, block_px, min_size):
+    """:func:`segment_mixture`'s labels, with the luma and the threshold (map) it decided on."""
     if material is None:
         material = segment_material(image, threshold=material_threshold, min_size=0, hole_size=0)
     material = np.asarray(material, dtype=bool)
@@ -364,8 +370,7 @@ def segment_mixture(image, *, material=None, threshold=None, material_threshold=
         spread = edge_spread_px(y, labels == PELLET, sinter & ~gaps, material)
         resolve_gap_rims(labels, y, gaps, radius_px=rim_px(spread))
         resolve_thin_valleys(labels, y, radius_px=rim_px(spread))
-    return labels
-
+    return labels, y, threshold
 
 
 def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
