@@ -16,7 +16,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .contact_laws import ContactOptions, hertz_mindlin
-from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
+from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls, WallSlot
 from .precision import PRECISION, real, vec3
 from .state import MAX_WALL_CONTACTS
 from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
@@ -268,9 +268,10 @@ def _wall_contact(
     mr_old = zero
     ns = hist_in.count.shape[0]  # slot m of sphere s at m * ns + s (dem.layout.WallHistory)
     for m in range(hist_in.count[s]):
-        if hist_in.wall[m * ns + s] == k and hist_in.sub[m * ns + s] == sub:
-            xi_old = hist_in.xi[m * ns + s]
-            mr_old = hist_in.mr[m * ns + s]
+        e = hist_in.slot[m * ns + s]  # one record: key and springs on one line
+        if e.wall == k and e.sub == sub:
+            xi_old = e.xi
+            mr_old = e.mr
     M = pp.n_materials
     mat_i = sp.material[s]
     mat_w = wa.material[k]
@@ -283,10 +284,12 @@ def _wall_contact(
     wp.atomic_add(loads.t, b, wp.cross(arm, f) + mroll)
     wp.atomic_add(wa.force, k, -f)
     if nslot < MAXWC:
-        hist_out.wall[nslot * ns + s] = k
-        hist_out.sub[nslot * ns + s] = sub
-        hist_out.xi[nslot * ns + s] = xi_new
-        hist_out.mr[nslot * ns + s] = mr_new
+        rec = WallSlot()
+        rec.wall = k
+        rec.sub = sub
+        rec.xi = xi_new
+        rec.mr = mr_new
+        hist_out.slot[nslot * ns + s] = rec
 
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
@@ -481,10 +484,7 @@ def wall_forces(
             nslot = hist_in.count[s]
             for m_slot in range(nslot):
                 q = m_slot * hist_in.count.shape[0] + s
-                hist_out.wall[q] = hist_in.wall[q]
-                hist_out.sub[q] = hist_in.sub[q]
-                hist_out.xi[q] = hist_in.xi[q]
-                hist_out.mr[q] = hist_in.mr[q]
+                hist_out.slot[q] = hist_in.slot[q]
         elif kin.body_active[nr.body[m]] != 0:
             r = nr.radius[m]
             if nc > 0:

@@ -115,17 +115,25 @@ class Walls:
 
 
 @wp.struct
+class WallSlot:
+    """One wall-contact history slot: the (wall, sub-element) key and the stored springs in one
+    record (56 bytes in float64, 32 in float32: one cache line, where four arrays took four)."""
+
+    wall: wp.int32
+    sub: wp.int32
+    xi: vec3
+    mr: vec3
+
+
+@wp.struct
 class WallHistory:
-    """Per-sphere slots of wall contacts: (wall, sub-element) key and stored springs. Slot m of
-    sphere s is entry m * n_spheres + s (slot-major: the first slots of neighbouring spheres, the
-    ones a wall's contacts use, share cache lines); :meth:`dem.state.State.wall_history` gives
-    them sphere by sphere."""
+    """Per-sphere slots of wall contacts (:class:`WallSlot` records). Slot m of sphere s is
+    entry m * n_spheres + s (slot-major: the first slots of neighbouring spheres, the ones a
+    wall's contacts use, share cache lines); :meth:`dem.state.State.wall_history` gives them
+    sphere by sphere, as separate fields."""
 
     count: wp.array(dtype=wp.int32)  # slots in use per sphere
-    wall: wp.array(dtype=wp.int32)
-    sub: wp.array(dtype=wp.int32)
-    xi: wp.array(dtype=vec3)
-    mr: wp.array(dtype=vec3)
+    slot: wp.array(dtype=WallSlot)
 
 
 @wp.struct

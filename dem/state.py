@@ -10,7 +10,7 @@ contacts. Pair-contact history is indexed by the neighbour list
 import numpy as np
 import warp as wp
 
-from .layout import Kinematics, Loads, WallHistory
+from .layout import Kinematics, Loads, WallHistory, WallSlot
 from .precision import quat, vec3
 
 MAX_WALL_CONTACTS = 8  # wall-contact slots per sphere
@@ -44,10 +44,9 @@ class State:
         self.loads = ld
         wh = WallHistory()
         wh.count = wp.zeros(ns, dtype=wp.int32, device=dev)
-        wh.wall = wp.full(ns * MAX_WALL_CONTACTS, -1, dtype=wp.int32, device=dev)
-        wh.sub = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=wp.int32, device=dev)
-        wh.xi = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=vec3, device=dev)
-        wh.mr = wp.zeros(ns * MAX_WALL_CONTACTS, dtype=vec3, device=dev)
+        empty = np.zeros(ns * MAX_WALL_CONTACTS, dtype=np.dtype(WallSlot.numpy_dtype()))
+        empty["wall"] = -1
+        wh.slot = wp.array(empty, dtype=WallSlot, device=dev)
         self.wall_hist = wh
         self.pair_xi = wp.zeros(0, dtype=vec3, device=dev)
         self.pair_mr = wp.zeros(0, dtype=vec3, device=dev)
@@ -85,8 +84,9 @@ class State:
         ``mr`` (S * slots, 3)."""
         wh, ns = self.wall_hist, self.n_spheres
         out = {"count": wh.count.numpy().copy()}
+        rec = wh.slot.numpy()  # structured: one record per slot (dem.layout.WallSlot)
         for name in ("wall", "sub", "xi", "mr"):
-            a = getattr(wh, name).numpy()
+            a = np.asarray(rec[name])
             out[name] = np.ascontiguousarray(a.reshape((MAX_WALL_CONTACTS, ns) + a.shape[1:]).swapaxes(0, 1)).reshape(a.shape)
         return out
 
@@ -94,11 +94,11 @@ class State:
         """Set the wall-contact slots from host arrays laid out as :meth:`wall_history` gives them."""
         wh, ns = self.wall_hist, self.n_spheres
         wh.count.assign(np.asarray(count, dtype=np.int32))
+        rec = np.zeros(ns * MAX_WALL_CONTACTS, dtype=np.dtype(WallSlot.numpy_dtype()))
         for name, a in (("wall", wall), ("sub", sub), ("xi", xi), ("mr", mr)):
-            dst = getattr(wh, name)
             a = np.asarray(a)
-            a = np.ascontiguousarray(a.reshape((ns, MAX_WALL_CONTACTS) + a.shape[1:]).swapaxes(0, 1)).reshape(a.shape)
-            dst.assign(wp.array(a, dtype=dst.dtype, device=self.device))
+            rec[name] = np.ascontiguousarray(a.reshape((ns, MAX_WALL_CONTACTS) + a.shape[1:]).swapaxes(0, 1)).reshape(a.shape)
+        wh.slot.assign(wp.array(rec, dtype=WallSlot, device=self.device))
 
     def ensure_pair_capacity(self, n: int, keep: bool = False):
         """Grow the pair-history arrays to hold at least ``n`` entries (the neighbour list's
@@ -154,7 +154,7 @@ class State:
             getattr(self.kin, name).assign(getattr(other.kin, name))
         for name in ("f", "t"):
             getattr(self.loads, name).assign(getattr(other.loads, name))
-        for name in ("count", "wall", "sub", "xi", "mr"):
+        for name in ("count", "slot"):
             getattr(self.wall_hist, name).assign(getattr(other.wall_hist, name))
         self.pair_xi = wp.clone(other.pair_xi)
         self.pair_mr = wp.clone(other.pair_mr)

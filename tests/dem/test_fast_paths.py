@@ -167,7 +167,7 @@ def test_sphere_positions_are_the_body_positions_where_every_body_is_a_sphere(de
     for name in ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active"):
         assert np.array_equal(getattr(a.kin, name).numpy(), getattr(r.kin, name).numpy()), name
     for got, ref in ((a.loads.f, r.loads.f), (a.loads.t, r.loads.t), (a.pair_xi, r.pair_xi), (a.pair_mr, r.pair_mr),
-                     (a.wall_hist.xi, r.wall_hist.xi), (a.wall_hist.count, r.wall_hist.count)):
+                     (a.wall_hist.slot, r.wall_hist.slot), (a.wall_hist.count, r.wall_hist.count)):
         assert np.array_equal(got.numpy(), ref.numpy())
     assert np.count_nonzero(np.linalg.norm(a.pair_xi.numpy(), axis=1)) > 5  # sliding contacts were there
     assert np.count_nonzero(a.wall_hist.count.numpy()) > 5
@@ -214,7 +214,8 @@ def test_wall_history_is_slot_major_on_the_device_and_sphere_major_on_the_host(d
     st = sim.state
     ns = model.n_spheres
     wh = st.wall_history()
-    raw = {name: getattr(st.wall_hist, name).numpy().copy() for name in ("wall", "sub", "xi", "mr")}
+    rec = st.wall_hist.slot.numpy().copy()  # one record per slot (dem.layout.WallSlot)
+    raw = {name: np.asarray(rec[name]) for name in ("wall", "sub", "xi", "mr")}
     count = wh["count"]
     assert np.count_nonzero(count) > 5 and count.max() >= 2  # a sphere in a corner: two slots
     for s in np.nonzero(count)[0]:
@@ -223,5 +224,4 @@ def test_wall_history_is_slot_major_on_the_device_and_sphere_major_on_the_host(d
                 assert np.array_equal(wh[name][s * SLOTS + m], raw[name][m * ns + s])
         assert set(wh["wall"][s * SLOTS:s * SLOTS + count[s]]) <= set(range(model.n_walls))
     st.set_wall_history(wh["count"], wh["wall"], wh["sub"], wh["xi"], wh["mr"])
-    for name in raw:
-        assert np.array_equal(getattr(st.wall_hist, name).numpy(), raw[name])
+    assert np.array_equal(st.wall_hist.slot.numpy(), rec)
