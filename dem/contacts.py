@@ -34,11 +34,15 @@ _APART = wp.constant(real(1.0 + ROUND_MARGIN))
 @wp.struct
 class NearRecords:
     """The spheres of the near-wall list, in list order (entry m): body, world, radius, number
-    of candidate walls (-1: every wall of the world) and the candidates (MAXCAND per entry)."""
+    of candidate walls (-1: every wall of the world) and the candidates (MAXCAND per entry),
+    and what a contact needs of the sphere and its body: material, body mass, rolling inertia."""
 
     body: wp.array(dtype=wp.int32)
     world: wp.array(dtype=wp.int32)
     radius: wp.array(dtype=real)
+    material: wp.array(dtype=wp.int32)
+    mass: wp.array(dtype=real)  # the body's
+    i_roll: wp.array(dtype=real)  # the sphere's rolling inertia (Spheres.i_roll)
     ncand: wp.array(dtype=wp.int32)
     cand: wp.array(dtype=wp.int32)
 
@@ -243,18 +247,18 @@ def wall_drift_flag(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32),
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _wall_contact(
-    s: int, k: int, sub: int, n_l: vec3, delta: real, nslot: int,
+    s: int, k: int, sub: int, n_l: vec3, delta: real, nslot: int, b: int, r: real, world: int, mat_i: int,
+    mass: real, i_roll: real,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
     """Apply one wall contact of sphere s (normal n_l in the wall's t = 0 frame, overlap
-    delta), storing its history in slot nslot if there is room."""
+    delta), storing its history in slot nslot if there is room. b, r, world, mat_i, mass and
+    i_roll are the sphere's body, radius, world, material, body mass and rolling inertia."""
     n = n_l
     if wa.moving[k] != 0:
         n = wp.quat_rotate(wa.rot[k], n_l)
     x = kin.sphere_x[s]
-    r = sp.radius[s]
-    b = sp.body[s]
     c = r - real(0.5) * delta
     p = x - c * n
     X = kin.body_x[b]
@@ -273,12 +277,11 @@ def _wall_contact(
             xi_old = e.xi
             mr_old = e.mr
     M = pp.n_materials
-    mat_i = sp.material[s]
     mat_w = wa.material[k]
-    idx = (sp.world[s] * M + mat_i) * M + mat_w
+    idx = (world * M + mat_i) * M + mat_w
     f, mroll, xi_new, mr_new = hertz_mindlin(
         n, delta, v_rel, w_b - om, xi_old, mr_old, pp.e_star[mat_i * M + mat_w], pp.g_star[mat_i * M + mat_w],
-        r, bo.mass[b], sp.i_roll[s], pp.beta[idx], pp.mu_s[idx], pp.mu_r[idx], dt, opt,
+        r, mass, i_roll, pp.beta[idx], pp.mu_s[idx], pp.mu_r[idx], dt, opt,
     )
     wp.atomic_add(loads.f, b, f)
     wp.atomic_add(loads.t, b, wp.cross(arm, f) + mroll)
@@ -294,7 +297,8 @@ def _wall_contact(
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contact_at(
-    s: int, k: int, sub: int, xl: vec3, cp: vec3, fallback: vec3, reach: real, apply: int, nslot: int,
+    s: int, k: int, sub: int, xl: vec3, cp: vec3, fallback: vec3, reach: real, apply: int, nslot: int, b: int,
+    r: real, world: int, mat_i: int, mass: real, i_roll: real,
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
@@ -308,8 +312,8 @@ def _contact_at(
             nl = fallback
             if dist > real(0.0):
                 nl = dv / dist
-            _wall_contact(s, k, sub, nl, sp.radius[s] - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt,
-                          opt, loads)
+            _wall_contact(s, k, sub, nl, r - dist, nslot, b, r, world, mat_i, mass, i_roll, kin, sp, bo, pp, wa,
+                          hist_in, hist_out, dt, opt, loads)
         nslot += 1
     return nslot
 
@@ -323,13 +327,14 @@ def _mesh_triangle(wa: Walls, k: int, f: int):
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
 def _contacts_with_wall(
-    s: int, r: real, k: int, reach: real, apply: int, nslot: int,
-    kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
+    s: int, r: real, k: int, reach: real, apply: int, nslot: int, b: int, world: int, mat_i: int, mass: real,
+    i_roll: real, kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,
 ):
     """Find the contacts of sphere s (radius r) with wall k closer than ``reach`` (centre to
     surface). With ``apply`` the contacts (reach = radius) exert forces and fill history slots;
-    returns nslot plus the number found."""
+    returns nslot plus the number found. b, world, mat_i, mass, i_roll: see :func:`_wall_contact`
+    (read only with ``apply``)."""
     x = kin.sphere_x[s]
     xl = x
     if wa.moving[k] != 0:
@@ -342,7 +347,8 @@ def _contacts_with_wall(
         g = wp.dot(xl - c, ez)
         if g < reach and g > -r:
             if apply != 0:
-                _wall_contact(s, k, 0, ez, r - g, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
+                _wall_contact(s, k, 0, ez, r - g, nslot, b, r, world, mat_i, mass, i_roll, kin, sp, bo, pp, wa,
+                              hist_in, hist_out, dt, opt, loads)
             nslot += 1
     elif kind == RECT or kind == BOX:
         nsub = 1
@@ -363,8 +369,8 @@ def _contacts_with_wall(
             if kind == BOX and sub % 2 == 1:
                 fallback = -fn  # centre on the face: push into the box (box_face: odd faces are +axis)
             cp = closest_on_rect(xl, fc, fn, fu, fv, hu, hv)
-            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, kin, sp, bo, pp, wa, hist_in,
-                                hist_out, dt, opt, loads)
+            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, b, r, world, mat_i, mass, i_roll,
+                                kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
     elif kind == CYLINDER:
         radius = wa.size[k][0]
         hz = wa.size[k][1]
@@ -381,8 +387,8 @@ def _contacts_with_wall(
             else:
                 cp = closest_on_disk(xl, c + hz * ez, ez, radius)
                 fallback = -ez
-            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, kin, sp, bo, pp, wa, hist_in,
-                                hist_out, dt, opt, loads)
+            nslot = _contact_at(s, k, sub, xl, cp, fallback, reach, apply, nslot, b, r, world, mat_i, mass, i_roll,
+                                kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
     elif kind == MESH:
         lo = wp.vec3(wp.float32(xl[0] - reach), wp.float32(xl[1] - reach), wp.float32(xl[2] - reach))
         hi = wp.vec3(wp.float32(xl[0] + reach), wp.float32(xl[1] + reach), wp.float32(xl[2] + reach))
@@ -423,8 +429,8 @@ def _contacts_with_wall(
                     nl = wp.normalize(wp.cross(bb - a, cc - a))
                     if dist > real(0.0):
                         nl = dv / dist
-                    _wall_contact(s, k, face, nl, r - dist, nslot, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt,
-                                  loads)
+                    _wall_contact(s, k, face, nl, r - dist, nslot, b, r, world, mat_i, mass, i_roll, kin, sp, bo,
+                                  pp, wa, hist_in, hist_out, dt, opt, loads)
                 nslot += 1
     return nslot
 
@@ -451,7 +457,8 @@ def wall_candidates(
             if wa.moving[k] != 0 and wa.extent[k] < real(0.0) and wa.rot_count[k] > 0:
                 near = 1  # a turning unbounded plane: no travel bound, always a candidate
             else:
-                near = _contacts_with_wall(s, r, k, r + skin, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads)
+                near = _contacts_with_wall(s, r, k, r + skin, 0, 0, 0, 0, 0, real(0.0), real(0.0), kin, sp, bo, pp,
+                                           wa, hist, hist, dt, opt, loads)
             if near > 0:
                 if n < MAXCAND:
                     cand[s * MAXCAND + n] = k
@@ -487,21 +494,25 @@ def wall_forces(
                 hist_out.slot[q] = hist_in.slot[q]
         elif kin.body_active[nr.body[m]] != 0:
             r = nr.radius[m]
+            b = nr.body[m]
+            mat_i = nr.material[m]
+            mass = nr.mass[m]
+            i_roll = nr.i_roll[m]
             if nc > 0:
                 for c in range(nc):
-                    nslot = _contacts_with_wall(s, r, nr.cand[m * MAXCAND + c], r, 1, nslot, kin, sp, bo, pp, wa,
-                                                hist_in, hist_out, dt, opt, loads)
+                    nslot = _contacts_with_wall(s, r, nr.cand[m * MAXCAND + c], r, 1, nslot, b, world, mat_i, mass,
+                                                i_roll, kin, sp, bo, pp, wa, hist_in, hist_out, dt, opt, loads)
             else:
                 k0 = wa.world_start[world]
                 for k in range(k0, k0 + wa.world_count[world]):
                     if ctl.wall_enabled[k] != 0:
-                        nslot = _contacts_with_wall(s, r, k, r, 1, nslot, kin, sp, bo, pp, wa, hist_in, hist_out,
-                                                    dt, opt, loads)
+                        nslot = _contacts_with_wall(s, r, k, r, 1, nslot, b, world, mat_i, mass, i_roll, kin, sp, bo,
+                                                    pp, wa, hist_in, hist_out, dt, opt, loads)
         hist_out.count[s] = wp.min(nslot, MAXWC)
 
 
 @wp.kernel
-def near_wall_records(near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), sp: Spheres,
+def near_wall_records(near: wp.array(dtype=wp.int32), near_count: wp.array(dtype=wp.int32), sp: Spheres, bo: Bodies,
                       cand: wp.array(dtype=wp.int32), ncand: wp.array(dtype=wp.int32), nr: NearRecords):
     """What wall_forces reads of the m-th sphere of the near-wall list, in list order (derived
     from ``near``, ``cand`` and ``ncand``, which are indexed by sphere: one record per list
@@ -513,6 +524,9 @@ def near_wall_records(near: wp.array(dtype=wp.int32), near_count: wp.array(dtype
     nr.body[m] = sp.body[s]
     nr.world[m] = sp.world[s]
     nr.radius[m] = sp.radius[s]
+    nr.material[m] = sp.material[s]
+    nr.mass[m] = bo.mass[sp.body[s]]
+    nr.i_roll[m] = sp.i_roll[s]
     nc = ncand[s]
     nr.ncand[m] = nc
     for c in range(wp.max(nc, 0)):

@@ -8,7 +8,7 @@ Indices: bodies ``b``, spheres ``s``, walls ``k``, worlds ``w``, materials ``m``
 
 import warp as wp
 
-from .precision import quat, real, vec3
+from .precision import PRECISION, quat, real, vec3
 
 
 @wp.struct
@@ -123,6 +123,8 @@ class WallSlot:
     sub: wp.int32
     xi: vec3
     mr: vec3
+    if PRECISION == "float64":
+        pad: wp.float64  # 64 bytes: a record never straddles two cache lines
 
 
 @wp.struct

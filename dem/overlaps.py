@@ -86,7 +86,8 @@ def _deep_in_walls(kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa:
     k0 = wa.world_start[world]
     for k in range(k0, k0 + wa.world_count[world]):
         if out[s] < 0:
-            if _contacts_with_wall(s, sp.radius[s], k, reach, 0, 0, kin, sp, bo, pp, wa, hist, hist, dt, opt, loads) > 0:
+            if _contacts_with_wall(s, sp.radius[s], k, reach, 0, 0, 0, 0, 0, real(0.0), real(0.0), kin, sp, bo, pp,
+                                   wa, hist, hist, dt, opt, loads) > 0:
                 out[s] = k
 
 

@@ -185,7 +185,8 @@ class Solver:
         nr = contacts.NearRecords()  # the list's entries as wall_forces reads them (near_wall_records)
         cap = max(model.n_spheres, 1)
         nr.body, nr.world, nr.ncand = (wp.zeros(cap, dtype=wp.int32, device=dev) for _ in range(3))
-        nr.radius = wp.zeros(cap, dtype=model.spheres.radius.dtype, device=dev)
+        nr.radius, nr.mass, nr.i_roll = (wp.zeros(cap, dtype=model.spheres.radius.dtype, device=dev) for _ in range(3))
+        nr.material = wp.zeros(cap, dtype=wp.int32, device=dev)
         nr.cand = wp.zeros(cap * contacts.MAX_WALL_CANDIDATES, dtype=wp.int32, device=dev)
         self.near_records = nr
         # per-step flags (FLAG_REBUILD is also the condition of the next step's rebuild), whether
@@ -275,7 +276,7 @@ class Solver:
         m = self.model
         if m.n_walls and m.n_spheres:
             self._cache.launch(contacts.near_wall_records, m.n_spheres,
-                               [self.near, self.near_count, m.spheres, self.wall_cand, self.wall_ncand,
+                               [self.near, self.near_count, m.spheres, m.bodies, self.wall_cand, self.wall_ncand,
                                 self.near_records])
 
     @property

@@ -181,9 +181,9 @@ def test_sphere_positions_are_the_body_positions_where_every_body_is_a_sphere(de
 
 
 def test_near_wall_records_follow_the_near_wall_list(device):
-    """wall_forces reads each near-wall sphere's body, world, radius and candidate walls from the
-    records in list order (dem.contacts.near_wall_records): after a run with list rebuilds they
-    are those of the list's spheres."""
+    """wall_forces reads each near-wall sphere's body, world, radius, material, body mass, rolling
+    inertia and candidate walls from the records in list order (dem.contacts.near_wall_records):
+    after a run with list rebuilds they are those of the list's spheres."""
     model, state = _pile(device, True)
     sim = Simulation(model, state, SolverOptions(dt=DT / 5))
     sim.advance(1500)
@@ -195,6 +195,9 @@ def test_near_wall_records_follow_the_near_wall_list(device):
     assert np.array_equal(nr.body.numpy()[:n], model.spheres.body.numpy()[near])
     assert np.array_equal(nr.world.numpy()[:n], model.spheres.world.numpy()[near])
     assert np.array_equal(nr.radius.numpy()[:n], model.spheres.radius.numpy()[near])
+    assert np.array_equal(nr.material.numpy()[:n], model.spheres.material.numpy()[near])
+    assert np.array_equal(nr.i_roll.numpy()[:n], model.spheres.i_roll.numpy()[near])
+    assert np.array_equal(nr.mass.numpy()[:n], model.bodies.mass.numpy()[model.spheres.body.numpy()[near]])
     nc = sv.wall_ncand.numpy()[near]
     assert np.array_equal(nr.ncand.numpy()[:n], nc)
     slots = np.arange(n * 8).reshape(n, 8) % 8 < np.maximum(nc, 0)[:, None]
@@ -215,6 +218,7 @@ def test_wall_history_is_slot_major_on_the_device_and_sphere_major_on_the_host(d
     ns = model.n_spheres
     wh = st.wall_history()
     rec = st.wall_hist.slot.numpy().copy()  # one record per slot (dem.layout.WallSlot)
+    assert rec.dtype.itemsize in (32, 64) and st.wall_hist.slot.ptr % 64 == 0  # a record: one cache line
     raw = {name: np.asarray(rec[name]) for name in ("wall", "sub", "xi", "mr")}
     count = wh["count"]
     assert np.count_nonzero(count) > 5 and count.max() >= 2  # a sphere in a corner: two slots

@@ -72,7 +72,7 @@ def test_no_array_is_reallocated_over_1000_steps_without_overflow(device):
     assert pl.builds - builds >= 10  # the lists were rebuilt
     assert pl.overflows == 0 and pl.capacity == 4000
     assert pl.total > 500 and contact_counts(sim)[1] > 30  # pair and wall contacts
-    assert len(before) >= 20 and len(next(iter(states_before))) >= 15
+    assert len(before) >= 20 and len(next(iter(states_before))) >= 12  # wall history: count and one record array
     assert {k for k in before if before[k] != after.get(k)} == set()
     assert states_after == states_before
 
