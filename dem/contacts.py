@@ -16,7 +16,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .contact_laws import ContactOptions, hertz_mindlin
-from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls, WallSlot
+from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
 from .precision import PRECISION, real, vec3
 from .state import MAX_WALL_CONTACTS
 from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
@@ -272,10 +272,10 @@ def _wall_contact(
     mr_old = zero
     ns = hist_in.count.shape[0]  # slot m of sphere s at m * ns + s (dem.layout.WallHistory)
     for m in range(hist_in.count[s]):
-        e = hist_in.slot[m * ns + s]  # one record: key and springs on one line
-        if e.wall == k and e.sub == sub:
-            xi_old = e.xi
-            mr_old = e.mr
+        q = m * ns + s  # one record: key and springs on one line (fields read in place, not copied)
+        if hist_in.slot[q].wall == k and hist_in.slot[q].sub == sub:
+            xi_old = hist_in.slot[q].xi
+            mr_old = hist_in.slot[q].mr
     M = pp.n_materials
     mat_w = wa.material[k]
     idx = (world * M + mat_i) * M + mat_w
@@ -287,12 +287,11 @@ def _wall_contact(
     wp.atomic_add(loads.t, b, wp.cross(arm, f) + mroll)
     wp.atomic_add(wa.force, k, -f)
     if nslot < MAXWC:
-        rec = WallSlot()
-        rec.wall = k
-        rec.sub = sub
-        rec.xi = xi_new
-        rec.mr = mr_new
-        hist_out.slot[nslot * ns + s] = rec
+        q = nslot * ns + s
+        hist_out.slot[q].wall = k
+        hist_out.slot[q].sub = sub
+        hist_out.slot[q].xi = xi_new
+        hist_out.slot[q].mr = mr_new
 
 
 @wp.func(inline=True)  # see the module docstring: wall structs are not copied per call
