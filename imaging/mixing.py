@@ -78,8 +78,8 @@ def labelling_noise_variance(y, threshold, labels, *, x_edges, y_edges, kept, ba
     """
     y = np.asarray(y, np.float32)
     threshold = np.broadcast_to(np.asarray(threshold, np.float32), y.shape)
-    material = (labels == PELLET) | (labels == SINTER)
     pellet, sinter = labels == PELLET, labels == SINTER
+    material = pellet | sinter
     if not pellet.any() or not sinter.any():
         return 0.0
     contrast = float(np.median(y[pellet]) - np.median(y[sinter]))

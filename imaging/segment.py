@@ -373,6 +373,17 @@ def _segment_mixture(image, *, material, threshold, material_threshold, block_px
     return labels, y, threshold
 
 
+def _disc(radius_px):
+    """Disc of radius ``radius_px`` (the rim width) as an OpenCV structuring element."""
+    return cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+
+
+def _half_depth(y, disc):
+    """Midpoint of the brightest and darkest luma (float32) within ``disc`` of each pixel:
+    where a blurred edge between them lies."""
+    return 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
+
+
 def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
     """Give the blurred rims between dark gaps and bright pellets to the gap or the pellet, never to sinter.
 
@@ -406,14 +417,14 @@ def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
     """
     if radius_px <= 0 or not gaps.any():
         return labels
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    disc = _disc(radius_px)
     near_gap = cv2.dilate(gaps.astype(np.uint8), disc) > 0
     near_pellet = cv2.dilate((labels == PELLET).astype(np.uint8), disc) > 0
     rim = (labels == SINTER) & near_gap & near_pellet
     if not rim.any():
         return labels
     y = np.asarray(y, np.float32)
-    mid = 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
+    mid = _half_depth(y, disc)
     labels[rim & (y > mid)] = PELLET
     labels[rim & (y <= mid)] = BACKGROUND
     return labels
@@ -453,13 +464,13 @@ def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX):
     """
     if radius_px <= 0:
         return labels
-    disc = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * radius_px + 1, 2 * radius_px + 1))
+    disc = _disc(radius_px)
     sinter = (labels == SINTER).astype(np.uint8)
     thin = (sinter > 0) & (cv2.morphologyEx(sinter, cv2.MORPH_OPEN, disc) == 0)
     valley = thin & (cv2.dilate((labels == PELLET).astype(np.uint8), disc) > 0)
     if not valley.any():
         return labels
     y = np.asarray(y, np.float32)
-    mid = 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
+    mid = _half_depth(y, disc)
     labels[valley & (y > mid)] = PELLET
     return labels
