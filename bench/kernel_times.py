@@ -4,7 +4,7 @@
 
 Builds the settle box of bench/settle_box.py, runs ``--settle`` steps (so that the pile has
 contacts; captured), then two eager steps, records the launches of one more step and replays each of ``advance_bodies``,
-``pair_forces``, ``wall_forces``, ``_max_displacement_flag`` (and any kernel named with ``--kernel``) ``--reps`` times in a
+``pair_forces``, ``wall_forces`` (and any kernel named with ``--kernel``) ``--reps`` times in a
 row; prints the best of ``--rounds`` rounds per kernel. The replays repeat the same launch on
 the same state (advance_bodies writes the same output again; the contact kernels add the same
 loads again), so the figures are each kernel's own cost on that configuration. Times are the
@@ -75,9 +75,8 @@ def main():
     pairs = sim.solver.pairs
     listed = pairs.total
     print(f"LIST {listed} listed pairs ({listed / model.n_spheres:.2f} per sphere)")
-    per = {"advance_bodies": model.n_bodies, "pair_forces": model.n_spheres, "wall_forces": model.n_spheres,
-           "_max_displacement_flag": model.n_spheres}
-    names = ["advance_bodies", "pair_forces", "wall_forces", "_max_displacement_flag"] + args.kernel
+    per = {"advance_bodies": model.n_bodies, "pair_forces": model.n_spheres, "wall_forces": model.n_spheres}
+    names = ["advance_bodies", "pair_forces", "wall_forces"] + args.kernel
     for name in names:
         cmd = recorded.get(name)
         if cmd is None:

@@ -9,7 +9,8 @@ world id with the cell coordinates, so worlds never see each other. Members of
 one clump are never paired.
 
 The list is rebuilt when a sphere has moved more than ``skin / 2`` since the last
-build (or a body was removed); contact history is carried over to the new list
+build (or a body was removed; the integration checks each sphere it places against its
+position at the build, :func:`moved_beyond`, with no pass of its own); contact history is carried over to the new list
 by matching partners. Each owner's partners are kept in index order, so that a
 rebuild at another moment (one asked for by another world of the batch, say)
 leaves every force sum, and so the trajectory, unchanged to the last bit.
@@ -269,19 +270,17 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
-@wp.kernel
-def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
-                           n_spheres: int, chunk: int):
-    # the squared distance settles the spheres that certainly moved less than half the skin
-    # (the margin dwarfs the round-off); the exact test decides the rest
-    sure = half_skin * half_skin * _STILL
-    first = wp.tid() * chunk
-    for i in range(first, wp.min(first + chunk, n_spheres)):
-        d = kin.sphere_x[i] - x_ref[i]
-        d2 = wp.dot(d, d)
-        if d2 >= sure:
-            if wp.sqrt(d2) > half_skin:
-                flags[0] = 1
+@wp.func
+def moved_beyond(x: vec3, x_ref: vec3, half_skin: real):
+    """Whether a sphere now at ``x`` has moved more than ``half_skin`` from ``x_ref``, its position
+    at the last build (the list is then no longer valid; the integration asks for a rebuild). The
+    squared distance settles the spheres that certainly moved less (the margin dwarfs the
+    round-off); the exact test decides the rest."""
+    d = x - x_ref
+    d2 = wp.dot(d, d)
+    if d2 >= half_skin * half_skin * _STILL:
+        return wp.sqrt(d2) > half_skin
+    return False
 
 
 CPU_CELL_FACTOR = 2.0  # default cell on the CPU, in (median diameter + skin); 1 on a GPU
@@ -485,11 +484,6 @@ class PairList:
         self.overflows += 1
         log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)
         return True
-
-    def needs_rebuild(self, state, flags, cache) -> None:
-        """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build
-        (launched through ``cache``, a :class:`dem.launch.LaunchCache`)."""
-        cache.chunked(_max_displacement_flag, self.model.n_spheres, [state.kin, self.x_ref, 0.5 * self.skin, flags])
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

@@ -5,13 +5,15 @@ frame) takes the torque, then the orientation is advanced by the symmetric
 splitting of Dullweber, Reich and Leimkuhler (1997) over the principal axes, which
 is exact for a sphere and keeps |L| and the energy of a free body bounded without
 drift. Each step also places the body's spheres, removes bodies that leave their
-world's domain and records the first non-finite body.
+world's domain, records the first non-finite body and asks for a neighbour-list rebuild once
+a sphere has moved more than half the skin since the last one.
 """
 
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
+from .collision import moved_beyond
 from .layout import Bodies, Kinematics, Loads, Spheres
 from .precision import quat, real, vec3
 
@@ -105,12 +107,15 @@ def _single_sphere(n_s: int, inv_i: vec3):
 def advance_bodies(
     bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
     lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
-    frozen: wp.array(dtype=wp.int32), n_bodies: int, chunk: int,
+    frozen: wp.array(dtype=wp.int32), x_ref: wp.array(dtype=vec3), half_skin: real, n_bodies: int, chunk: int,
 ):
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
     drift by dt, place the spheres, remove bodies outside their world's domain and
     record the lowest non-finite body. Bodies tid*chunk ... (chunks amortise the
     CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied.
+    Every sphere placed (or copied) is checked against ``x_ref``, its position at the last
+    neighbour-list build: one that moved more than ``half_skin`` sets ``flags[FLAG_REBUILD]``
+    (:func:`dem.collision.moved_beyond`; no pass over the spheres of its own).
 
     Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
     body's position (no rotation of an offset), w = L / I, and the orientation is advanced
@@ -129,7 +134,10 @@ def advance_bodies(
             out.body_w[b] = kin.body_w[b]
             out.body_active[b] = kin.body_active[b]
             for s in range(s0, s0 + n_s):
-                out.sphere_x[s] = kin.sphere_x[s]
+                xs = kin.sphere_x[s]
+                out.sphere_x[s] = xs
+                if moved_beyond(xs, x_ref[s], half_skin):
+                    flags[FLAG_REBUILD] = 1
             continue
         v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
         x = kin.body_x[b] + v * dt
@@ -140,12 +148,17 @@ def advance_bodies(
             w = L * inv_i[0]
             out.sphere_x[s0] = x
             out.body_q[b] = sphere_orientation(kin.body_q[b], w, dt)
+            if moved_beyond(x, x_ref[s0], half_skin):
+                flags[FLAG_REBUILD] = 1
         else:
             q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
             w = w_c
             out.body_q[b] = q
             for s in range(s0, s0 + n_s):
-                out.sphere_x[s] = x + wp.quat_rotate(q, sp.offset[s])
+                xs = x + wp.quat_rotate(q, sp.offset[s])
+                out.sphere_x[s] = xs
+                if moved_beyond(xs, x_ref[s], half_skin):
+                    flags[FLAG_REBUILD] = 1
         out.body_x[b] = x
         out.body_v[b] = v
         out.body_L[b] = L

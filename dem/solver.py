@@ -1,7 +1,8 @@
 """Solver: advances a State by one time step into another (double buffering).
 
 One step (symplectic Euler): wall poses at t -> pair contacts -> wall contacts ->
-integration into the output state -> neighbour-list validity check. Velocity
+integration into the output state (which also checks the neighbour list's validity: a
+sphere that moved more than half the skin asks for a rebuild). Velocity
 Verlet is available as an option (half kick, drift, contacts at the new
 positions, half kick).
 
@@ -335,7 +336,8 @@ class Solver:
         frozen = control.arrays.world_frozen
         L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
                  [self._flags, state_in.removed, state_out.removed])
-        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen]
+        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen, self.pairs.x_ref,
+                 0.5 * self.pairs.skin]
         verlet = self.options.integrator == "verlet"
         if not verlet:
             self._update_walls(control, 0)
@@ -351,7 +353,6 @@ class Solver:
             self.compute_loads(state_out, state_in, state_out, state_out, control)
             L.chunked(integrate.verlet_kick, m.n_bodies, [m.bodies, state_out.loads, self.gravity, dt, state_out.kin,
                                                           frozen])
-        self.pairs.needs_rebuild(state_out, self._flags, L)
         if m.n_walls and m.has_moving_walls:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
             L.launch(contacts.wall_drift_flag, m.n_walls,
