@@ -132,6 +132,7 @@ def _search(
     counts: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
+    owner: wp.array(dtype=wp.int32),
     old_offsets: wp.array(dtype=wp.int32),
     old_counts: wp.array(dtype=wp.int32),
     old_nbr: wp.array(dtype=wp.int32),
@@ -221,6 +222,7 @@ def _search(
                         slot = base + n
                         if fill != COUNT and slot < nbr.shape[0]:
                             nbr[slot] = j
+                            owner[slot] = i
                             h_xi = vec3(real(0.0), real(0.0), real(0.0))
                             h_mr = vec3(real(0.0), real(0.0), real(0.0))
                             o0 = old_offsets[i]
@@ -302,7 +304,8 @@ def default_cell_size(model, skin: float) -> float:
 
 class PairList:
     """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners),
-    of fixed capacity.
+    of fixed capacity, with each slot's owner (``owner``: the contact kernel runs over the
+    slots of a range of owners as one loop, see :func:`dem.contacts.pair_forces`).
 
     All arrays are allocated up front, at a capacity of partner slots; the pair history
     of a state (``state.pair_xi``, ``state.pair_mr``) is sized to the same capacity. A
@@ -378,6 +381,7 @@ class PairList:
         self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
         self.capacity = 0
         self.nbr = self._old_nbr = None
+        self.owner = None
         self._old_xi = self._old_mr = None
         self._allocate(max(int(capacity) if capacity is not None else ns, 1))
         self.overflows = 0
@@ -395,6 +399,7 @@ class PairList:
             return new
 
         self.nbr = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.owner = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self._old_nbr = grown(self._old_nbr, wp.int32)
         self._old_xi = grown(self._old_xi, vec3)
         self._old_mr = grown(self._old_mr, vec3)
@@ -465,7 +470,8 @@ class PairList:
         m = self.model
         return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start,
                  self.values] + self._sorted()
-                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
+                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self.owner, self._old_offsets,
+                   self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
 
     def recover(self, state) -> bool:
@@ -484,6 +490,14 @@ class PairList:
         self.overflows += 1
         log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)
         return True
+
+    def set_owners(self):
+        """Write each listed slot's owner from the counts (after the host set the list: a
+        restored snapshot)."""
+        counts = self.counts.numpy()
+        owners = np.repeat(np.arange(len(counts), dtype=np.int32), counts)
+        if len(owners):
+            wp.copy(self.owner, wp.array(owners, dtype=wp.int32, device=self.model.device), count=len(owners))
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

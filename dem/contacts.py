@@ -56,6 +56,7 @@ def pair_forces(
     offsets: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
+    owner: wp.array(dtype=wp.int32),
     xi_in: wp.array(dtype=vec3),
     mr_in: wp.array(dtype=vec3),
     xi_out: wp.array(dtype=vec3),
@@ -68,98 +69,107 @@ def pair_forces(
     chunk: int,
 ):
     """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread
-    cost); spheres of frozen worlds keep their history and exert nothing."""
+    cost); spheres of frozen worlds keep their history and exert nothing.
+
+    The owners' list slots are contiguous (CSR), so the kernel runs over them as one loop,
+    the owner of each slot read from ``owner``: no loop per owner, whose trip counts (0, 1,
+    2 ... at random) the CPU mispredicts. An owner's forces and torques are summed over its
+    contacts and added to its body once, when the next owner with a contact comes or at the
+    end: the loads take the same additions in the same order as a loop per owner (the slots
+    in between are apart and add nothing), so the result is the same to the last bit."""
     zero = vec3(real(0.0), real(0.0), real(0.0))
     M = pp.n_materials
     first = wp.tid() * chunk
-    for i in range(first, wp.min(first + chunk, n_spheres)):
-        cnt = counts[i]
-        if cnt == 0:
-            continue
-        o0 = offsets[i]
+    last = wp.min(first + chunk, n_spheres) - 1
+    # the owner whose sums are open (-1: none) and its body data, read at its first contact
+    cur = int(-1)
+    b_cur = int(0)
+    X_i = zero
+    v_bi = zero
+    w_bi = zero
+    m_i = real(0.0)
+    ir_i = real(0.0)
+    mat_i = int(0)
+    row = int(0)
+    f_sum = zero
+    t_sum = zero
+    for k in range(offsets[first], offsets[last] + counts[last]):
+        i = owner[k]
         bi = sp.body[i]
         if frozen[sp.world[i]] != 0:
-            for k in range(o0, o0 + cnt):
-                xi_out[k] = xi_in[k]
-                mr_out[k] = mr_in[k]
+            xi_out[k] = xi_in[k]
+            mr_out[k] = mr_in[k]
             continue
         if kin.body_active[bi] == 0:
-            for k in range(o0, o0 + cnt):
-                xi_out[k] = zero
-                mr_out[k] = zero
+            xi_out[k] = zero
+            mr_out[k] = zero
             continue
+        j = nbr[k]
         x_i = kin.sphere_x[i]
         r_i = sp.radius[i]
-        # the owner's body data, read at its first contact (most owners have none)
-        X_i = zero
-        v_bi = zero
-        w_bi = zero
-        m_i = real(0.0)
-        ir_i = real(0.0)
-        mat_i = int(0)
-        row = int(0)
-        f_sum = zero
-        t_sum = zero
-        touched = int(0)
-        for k in range(o0, o0 + cnt):
-            j = nbr[k]
-            x_j = kin.sphere_x[j]
-            r_j = sp.radius[j]
-            d = x_i - x_j
-            # most listed pairs are apart: tell them by the squared distance, without the square
-            # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
-            # exact test below decides the rest, so no decision changes)
-            d2 = wp.dot(d, d)
-            r_ij = r_i + r_j
-            if d2 > r_ij * r_ij * _APART:
-                xi_out[k] = zero
-                mr_out[k] = zero
-                continue
-            dist = wp.sqrt(d2)
-            delta = r_ij - dist
-            if delta <= real(0.0) or dist <= real(0.0):
-                xi_out[k] = zero
-                mr_out[k] = zero
-                continue
-            bj = sp.body[j]
-            if kin.body_active[bj] == 0:
-                xi_out[k] = zero
-                mr_out[k] = zero
-                continue
-            if touched == 0:
-                X_i = kin.body_x[bi]
-                v_bi = kin.body_v[bi]
-                w_bi = kin.body_w[bi]
-                m_i = bo.mass[bi]
-                ir_i = sp.i_roll[i]
-                mat_i = sp.material[i]
-                row = (sp.world[i] * M + mat_i) * M
-            n = d / dist
-            c_i = r_i - real(0.5) * delta
-            c_j = r_j - real(0.5) * delta
-            arm_i = (x_i - c_i * n) - X_i
-            arm_j = (x_j + c_j * n) - kin.body_x[bj]
-            w_bj = kin.body_w[bj]
-            v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
-            mat_j = sp.material[j]
-            m_j = bo.mass[bj]
-            ir_j = sp.i_roll[j]
-            f, mroll, xi_new, mr_new = hertz_mindlin(
-                n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
-                pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
-                r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
-                pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
-            )
-            xi_out[k] = xi_new
-            mr_out[k] = mr_new
-            f_sum += f
-            t_sum += wp.cross(arm_i, f) + mroll
-            touched = 1
-            wp.atomic_add(loads.f, bj, -f)
-            wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
-        if touched != 0:
-            wp.atomic_add(loads.f, bi, f_sum)
-            wp.atomic_add(loads.t, bi, t_sum)
+        x_j = kin.sphere_x[j]
+        r_j = sp.radius[j]
+        d = x_i - x_j
+        # most listed pairs are apart: tell them by the squared distance, without the square
+        # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
+        # exact test below decides the rest, so no decision changes)
+        d2 = wp.dot(d, d)
+        r_ij = r_i + r_j
+        if d2 > r_ij * r_ij * _APART:
+            xi_out[k] = zero
+            mr_out[k] = zero
+            continue
+        dist = wp.sqrt(d2)
+        delta = r_ij - dist
+        if delta <= real(0.0) or dist <= real(0.0):
+            xi_out[k] = zero
+            mr_out[k] = zero
+            continue
+        bj = sp.body[j]
+        if kin.body_active[bj] == 0:
+            xi_out[k] = zero
+            mr_out[k] = zero
+            continue
+        if i != cur:
+            if cur >= 0:
+                wp.atomic_add(loads.f, b_cur, f_sum)
+                wp.atomic_add(loads.t, b_cur, t_sum)
+            cur = i
+            b_cur = bi
+            f_sum = zero
+            t_sum = zero
+            X_i = kin.body_x[bi]
+            v_bi = kin.body_v[bi]
+            w_bi = kin.body_w[bi]
+            m_i = bo.mass[bi]
+            ir_i = sp.i_roll[i]
+            mat_i = sp.material[i]
+            row = (sp.world[i] * M + mat_i) * M
+        n = d / dist
+        c_i = r_i - real(0.5) * delta
+        c_j = r_j - real(0.5) * delta
+        arm_i = (x_i - c_i * n) - X_i
+        arm_j = (x_j + c_j * n) - kin.body_x[bj]
+        w_bj = kin.body_w[bj]
+        v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
+        mat_j = sp.material[j]
+        m_j = bo.mass[bj]
+        ir_j = sp.i_roll[j]
+        f, mroll, xi_new, mr_new = hertz_mindlin(
+            n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
+            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
+            r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
+            pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
+        )
+        xi_out[k] = xi_new
+        mr_out[k] = mr_new
+        f_sum += f
+        t_sum += wp.cross(arm_i, f) + mroll
+        wp.atomic_add(loads.f, bj, -f)
+        wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
+    if cur >= 0:
+        wp.atomic_add(loads.f, b_cur, f_sum)
+        wp.atomic_add(loads.t, b_cur, t_sum)
 
 
 @wp.func

@@ -57,6 +57,7 @@ def brute_force_pairs(model, state, skin):
 def _check_list(model, state, pl, skin):
     listed = pl.pairs()
     assert listed.shape == (pl.total, 2)
+    assert np.array_equal(pl.owner.numpy()[: pl.total], listed[:, 0]), "each slot's owner as the counts give it"
     unordered = [tuple(sorted(p)) for p in listed.tolist()]
     assert len(unordered) == len(set(unordered)), "a pair is listed twice"
     ref = brute_force_pairs(model, state, skin)

@@ -117,6 +117,8 @@ def test_restart_continues_the_same_trajectory(device, tmp_path, integrator, clu
     sim2 = Simulation(*settle_box(device, clumps), opts)
     restore(sim2, path, k)
     assert sim2.state.step == k and sim2.state.time == pytest.approx(k * sim.dt, rel=1e-12)
+    p2 = sim2.solver.pairs  # the restored list's slot owners (the contact kernel reads them)
+    assert np.array_equal(p2.owner.numpy()[: p2.total], p2.pairs()[:, 0])
     sim2.advance(k)
     assert sim2.state.step == 2 * k
     _assert_same_trajectory(device, _kinematics(sim2), ref)
