@@ -28,7 +28,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 
-from .layout import Kinematics, Spheres
+from .layout import Bodies, Kinematics, Spheres
 from .launch import LaunchCache
 from .precision import PRECISION, real, vec3
 
@@ -260,6 +260,28 @@ def _search(
 
 
 @wp.kernel
+def _pair_constants(sp: Spheres, bo: Bodies, owner: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+                    status: wp.array(dtype=wp.int32), r_star: wp.array(dtype=real), m_star: wp.array(dtype=real),
+                    i_star: wp.array(dtype=real), n_slots: int, chunk: int):
+    """What a contact of each listed pair needs of its two spheres, computed once per build:
+    the effective radius, mass (of the two bodies) and rolling inertia, r_i r_j / (r_i + r_j)
+    and so on (the same operations as at the contact, so the same values to the last bit)."""
+    first = wp.tid() * chunk
+    for k in range(first, wp.min(wp.min(first + chunk, n_slots), status[TOTAL])):
+        i = owner[k]
+        j = nbr[k]
+        r_i = sp.radius[i]
+        r_j = sp.radius[j]
+        m_i = bo.mass[sp.body[i]]
+        m_j = bo.mass[sp.body[j]]
+        ir_i = sp.i_roll[i]
+        ir_j = sp.i_roll[j]
+        r_star[k] = r_i * r_j / (r_i + r_j)
+        m_star[k] = m_i * m_j / (m_i + m_j)
+        i_star[k] = ir_i * ir_j / (ir_i + ir_j)
+
+
+@wp.kernel
 def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32), n: wp.int32,
                 nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32), builds: wp.array(dtype=wp.int32)):
     """The list's length after the scan of the counts; raise the (sticky) overflow flag if
@@ -305,7 +327,10 @@ def default_cell_size(model, skin: float) -> float:
 class PairList:
     """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners),
     of fixed capacity, with each slot's owner (``owner``: the contact kernel runs over the
-    slots of a range of owners as one loop, see :func:`dem.contacts.pair_forces`).
+    slots of a range of owners as one loop, see :func:`dem.contacts.pair_forces`) and the
+    pair's effective radius, mass and rolling inertia (``r_star``, ``m_star``, ``i_star``,
+    computed at each build from the model's radii, masses and rolling inertias, which nothing
+    changes in a run).
 
     All arrays are allocated up front, at a capacity of partner slots; the pair history
     of a state (``state.pair_xi``, ``state.pair_mr``) is sized to the same capacity. A
@@ -381,7 +406,7 @@ class PairList:
         self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
         self.capacity = 0
         self.nbr = self._old_nbr = None
-        self.owner = None
+        self.owner = self.r_star = self.m_star = self.i_star = None
         self._old_xi = self._old_mr = None
         self._allocate(max(int(capacity) if capacity is not None else ns, 1))
         self.overflows = 0
@@ -400,6 +425,7 @@ class PairList:
 
         self.nbr = wp.zeros(capacity, dtype=wp.int32, device=dev)
         self.owner = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.r_star, self.m_star, self.i_star = (wp.zeros(capacity, dtype=real, device=dev) for _ in range(3))
         self._old_nbr = grown(self._old_nbr, wp.int32)
         self._old_xi = grown(self._old_xi, vec3)
         self._old_mr = grown(self._old_mr, vec3)
@@ -460,8 +486,15 @@ class PairList:
             L.scan(self.counts, self.offsets)
             L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
             L.chunked(_search, ns, self._search_args(state, FILL))
+        self._constants()
         self.valid = True
         return self.recover(state) if check else False
+
+    def _constants(self):
+        """The listed pairs' constants (:func:`_pair_constants`), for the slots that fit."""
+        m = self.model
+        self.launcher.chunked(_pair_constants, self.capacity, [m.spheres, m.bodies, self.owner, self.nbr, self.status,
+                                                               self.r_star, self.m_star, self.i_star])
 
     def _sorted(self) -> list:
         return [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]
@@ -487,17 +520,20 @@ class PairList:
         self.launcher.clear()
         self.launcher.chunked(_search, self.model.n_spheres, self._search_args(state, FILL))
         self.status.assign(np.array([need, 0], dtype=np.int32))
+        self._constants()
         self.overflows += 1
         log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)
         return True
 
-    def set_owners(self):
-        """Write each listed slot's owner from the counts (after the host set the list: a
-        restored snapshot)."""
+    def slots_restored(self):
+        """Write each listed slot's owner (from the counts) and the pairs' constants, after the
+        host set the list's offsets, counts, partners and status (a restored snapshot)."""
         counts = self.counts.numpy()
         owners = np.repeat(np.arange(len(counts), dtype=np.int32), counts)
         if len(owners):
             wp.copy(self.owner, wp.array(owners, dtype=wp.int32, device=self.model.device), count=len(owners))
+        if self.model.n_spheres:
+            self._constants()
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

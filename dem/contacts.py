@@ -51,12 +51,14 @@ class NearRecords:
 def pair_forces(
     kin: Kinematics,
     sp: Spheres,
-    bo: Bodies,
     pp: PairParams,
     offsets: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
     owner: wp.array(dtype=wp.int32),
+    r_star: wp.array(dtype=real),
+    m_star: wp.array(dtype=real),
+    i_star: wp.array(dtype=real),
     xi_in: wp.array(dtype=vec3),
     mr_in: wp.array(dtype=vec3),
     xi_out: wp.array(dtype=vec3),
@@ -76,7 +78,9 @@ def pair_forces(
     2 ... at random) the CPU mispredicts. An owner's forces and torques are summed over its
     contacts and added to its body once, when the next owner with a contact comes or at the
     end: the loads take the same additions in the same order as a loop per owner (the slots
-    in between are apart and add nothing), so the result is the same to the last bit."""
+    in between are apart and add nothing), so the result is the same to the last bit. The
+    pair's effective radius, mass and rolling inertia come from the list (computed at its
+    build, :class:`dem.collision.PairList`): no division for them at every step."""
     zero = vec3(real(0.0), real(0.0), real(0.0))
     M = pp.n_materials
     first = wp.tid() * chunk
@@ -87,8 +91,6 @@ def pair_forces(
     X_i = zero
     v_bi = zero
     w_bi = zero
-    m_i = real(0.0)
-    ir_i = real(0.0)
     mat_i = int(0)
     row = int(0)
     f_sum = zero
@@ -141,8 +143,6 @@ def pair_forces(
             X_i = kin.body_x[bi]
             v_bi = kin.body_v[bi]
             w_bi = kin.body_w[bi]
-            m_i = bo.mass[bi]
-            ir_i = sp.i_roll[i]
             mat_i = sp.material[i]
             row = (sp.world[i] * M + mat_i) * M
         n = d / dist
@@ -153,12 +153,9 @@ def pair_forces(
         w_bj = kin.body_w[bj]
         v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
         mat_j = sp.material[j]
-        m_j = bo.mass[bj]
-        ir_j = sp.i_roll[j]
         f, mroll, xi_new, mr_new = hertz_mindlin(
             n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
-            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j],
-            r_i * r_j / (r_i + r_j), m_i * m_j / (m_i + m_j), ir_i * ir_j / (ir_i + ir_j),
+            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j], r_star[k], m_star[k], i_star[k],
             pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
         )
         xi_out[k] = xi_new

@@ -271,10 +271,10 @@ def restore(sim, path, step: int | None = None):
                 wp.copy(dst, wp.array(src, dtype=dst.dtype, device=dev), count=len(src))
 
         put_head(p.nbr, r["pair_nbr"])
-        p.set_owners()
         put_head(st.pair_xi, r["pair_xi"])
         put_head(st.pair_mr, r["pair_mr"])
         p.status.assign(np.array([n_pairs, 0], dtype=np.int32))
+        p.slots_restored()
         p.valid = bool(r.attrs["pairs_valid"])
         p.builds = int(r.attrs["pair_builds"])
         put(sv.wall_cand, r["wall_cand"])

@@ -297,7 +297,8 @@ class Solver:
             return
         p = self.pairs
         self._cache.chunked(contacts.pair_forces, m.n_spheres,
-                       [kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, p.owner, hist_in.pair_xi,
+                       [kin_state.kin, m.spheres, m.pairs, p.offsets, p.counts, p.nbr, p.owner, p.r_star,
+                        p.m_star, p.i_star, hist_in.pair_xi,
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
                         loads_state.loads, control.arrays.world_frozen])
         if m.n_walls:
@@ -368,7 +369,7 @@ class Solver:
         """The arrays a captured graph holds that the host may replace (a list's growth, a
         restored snapshot, State.copy_from): a graph whose fingerprint changed is captured again."""
         p = self.pairs
-        return (p.capacity, p.nbr.ptr, p.owner.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
+        return (p.capacity, p.nbr.ptr, p.owner.ptr, p.r_star.ptr, p.m_star.ptr, p.i_star.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
                 b.pair_xi.ptr, b.pair_mr.ptr, id(control.arrays))
 
     def attach(self, checks):
