@@ -97,14 +97,9 @@ def pair_forces(
     t_sum = zero
     for k in range(offsets[first], offsets[last] + counts[last]):
         i = owner[k]
-        bi = sp.body[i]
         if frozen[sp.world[i]] != 0:
             xi_out[k] = xi_in[k]
             mr_out[k] = mr_in[k]
-            continue
-        if kin.body_active[bi] == 0:
-            xi_out[k] = zero
-            mr_out[k] = zero
             continue
         j = nbr[k]
         x_i = kin.sphere_x[i]
@@ -127,8 +122,11 @@ def pair_forces(
             xi_out[k] = zero
             mr_out[k] = zero
             continue
+        # a pair with an inactive body exerts nothing and keeps no history, like one apart
+        # (tested after the distance: most pairs are apart, and the result is the same)
+        bi = sp.body[i]
         bj = sp.body[j]
-        if kin.body_active[bj] == 0:
+        if kin.body_active[bi] == 0 or kin.body_active[bj] == 0:
             xi_out[k] = zero
             mr_out[k] = zero
             continue
