@@ -67,11 +67,13 @@ def pair_forces(
     opt: ContactOptions,
     loads: Loads,
     frozen: wp.array(dtype=wp.int32),
+    any_frozen: wp.array(dtype=wp.int32),
     n_spheres: int,
     chunk: int,
 ):
     """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread
-    cost); spheres of frozen worlds keep their history and exert nothing.
+    cost); spheres of frozen worlds keep their history and exert nothing (each slot's world
+    is looked up only while some world is frozen, ``any_frozen[0]``).
 
     The owners' list slots are contiguous (CSR), so the kernel runs over them as one loop,
     the owner of each slot read from ``owner``: no loop per owner, whose trip counts (0, 1,
@@ -95,12 +97,14 @@ def pair_forces(
     row = int(0)
     f_sum = zero
     t_sum = zero
+    some_frozen = any_frozen[0] != 0
     for k in range(offsets[first], offsets[last] + counts[last]):
         i = owner[k]
-        if frozen[sp.world[i]] != 0:
-            xi_out[k] = xi_in[k]
-            mr_out[k] = mr_in[k]
-            continue
+        if some_frozen:
+            if frozen[sp.world[i]] != 0:
+                xi_out[k] = xi_in[k]
+                mr_out[k] = mr_in[k]
+                continue
         j = nbr[k]
         x_i = kin.sphere_x[i]
         r_i = sp.radius[i]

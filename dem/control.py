@@ -50,6 +50,7 @@ class Control:
         p.wall_held = wp.array(np.concatenate([held, np.zeros(1, np.int32)])[:max(model.n_walls, 1)], dtype=wp.int32,
                                device=dev)
         p.world_frozen = wp.zeros(max(model.n_worlds, 1), dtype=wp.int32, device=dev)
+        p.any_frozen = wp.zeros(1, dtype=wp.int32, device=dev)
         p.wall_enabled = wp.ones(max(model.n_walls, 1), dtype=wp.int32, device=dev)
         self.arrays = p
 
@@ -87,6 +88,12 @@ class Control:
         f = self.arrays.world_frozen.numpy()
         f[w] = 1
         self.arrays.world_frozen.assign(wp.array(f, dtype=wp.int32, device=self.model.device))
+        self._note_frozen()
+
+    def _note_frozen(self):
+        """Keep ``any_frozen`` as ``world_frozen`` says (after every change of it)."""
+        some = bool(self.arrays.world_frozen.numpy()[: self.model.n_worlds].any())
+        self.arrays.any_frozen.assign(np.array([1 if some else 0], dtype=np.int32))
 
     def frozen(self) -> np.ndarray:
         """Per world: True if frozen."""
@@ -113,3 +120,4 @@ class Control:
             if src.shape != tuple(dst.shape):
                 raise ValueError(f"control {key} has shape {src.shape}, the model needs {tuple(dst.shape)}")
             dst.assign(wp.array(src, dtype=wp.int32, device=self.model.device))
+        self._note_frozen()

@@ -146,4 +146,5 @@ class Prescribed:
     wall_start: wp.array(dtype=wp.int32)  # step at which the wall's schedules have time 0
     wall_held: wp.array(dtype=wp.int32)  # 1 while a held motion waits for its start
     world_frozen: wp.array(dtype=wp.int32)  # 1 if the world is frozen (not advanced)
+    any_frozen: wp.array(dtype=wp.int32)  # [0]: 1 if any world is frozen (else kernels skip the per-world test)
     wall_enabled: wp.array(dtype=wp.int32)  # 0 once a wall is taken out of the run

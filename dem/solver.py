@@ -300,7 +300,7 @@ class Solver:
                        [kin_state.kin, m.spheres, m.pairs, p.offsets, p.counts, p.nbr, p.owner, p.r_star,
                         p.m_star, p.i_star, hist_in.pair_xi,
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                        loads_state.loads, control.arrays.world_frozen])
+                        loads_state.loads, control.arrays.world_frozen, control.arrays.any_frozen])
         if m.n_walls:
             # over the list's capacity: the kernel stops at the device count, no host value needed
             self._cache.chunked(contacts.wall_forces, m.n_spheres,

@@ -230,6 +230,7 @@ def test_on_diverged_freezes_the_world_and_the_graph_goes_on(device, integrator)
     assert [(e.step, e.world, e.body) for e in got] == [(e.step, e.world, e.body) for e in want]
     assert len(got) == 1 and got[0].world == 1 and 10 <= got[0].step <= 14
     assert sim.state.step == 40 and sim.control.frozen().tolist() == [False, True, False]
+    assert sim.control.arrays.any_frozen.numpy().tolist() == [1]  # pair_forces tests the worlds then
     x = sim.state.positions()
     assert np.all(np.isfinite(x)) and x[0, 1] == pytest.approx(40e-3) and x[3, 2] == pytest.approx(40e-3)
     assert x[2, 0] - x[1, 0] < 0.01  # world 1 frozen in contact, at its last finite state
