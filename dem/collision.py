@@ -9,7 +9,8 @@ world id with the cell coordinates, so worlds never see each other. Members of
 one clump are never paired.
 
 The list is rebuilt when a sphere has moved more than ``skin / 2`` since the last
-build (or a body was removed); contact history is carried over to the new list
+build (or a body was removed; the integration checks each sphere it places against its
+position at the build, :func:`moved_beyond`, with no pass of its own); contact history is carried over to the new list
 by matching partners. Each owner's partners are kept in index order, so that a
 rebuild at another moment (one asked for by another world of the batch, say)
 leaves every force sum, and so the trajectory, unchanged to the last bit.
@@ -27,7 +28,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 
-from .layout import Kinematics, Spheres
+from .layout import Bodies, Kinematics, Spheres
 from .launch import LaunchCache
 from .precision import PRECISION, real, vec3
 
@@ -131,6 +132,7 @@ def _search(
     counts: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
     nbr: wp.array(dtype=wp.int32),
+    owner: wp.array(dtype=wp.int32),
     old_offsets: wp.array(dtype=wp.int32),
     old_counts: wp.array(dtype=wp.int32),
     old_nbr: wp.array(dtype=wp.int32),
@@ -220,6 +222,7 @@ def _search(
                         slot = base + n
                         if fill != COUNT and slot < nbr.shape[0]:
                             nbr[slot] = j
+                            owner[slot] = i
                             h_xi = vec3(real(0.0), real(0.0), real(0.0))
                             h_mr = vec3(real(0.0), real(0.0), real(0.0))
                             o0 = old_offsets[i]
@@ -257,6 +260,28 @@ def _search(
 
 
 @wp.kernel
+def _pair_constants(sp: Spheres, bo: Bodies, owner: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
+                    status: wp.array(dtype=wp.int32), r_star: wp.array(dtype=real), m_star: wp.array(dtype=real),
+                    i_star: wp.array(dtype=real), n_slots: int, chunk: int):
+    """What a contact of each listed pair needs of its two spheres, computed once per build:
+    the effective radius, mass (of the two bodies) and rolling inertia, r_i r_j / (r_i + r_j)
+    and so on (the same operations as at the contact, so the same values to the last bit)."""
+    first = wp.tid() * chunk
+    for k in range(first, wp.min(wp.min(first + chunk, n_slots), status[TOTAL])):
+        i = owner[k]
+        j = nbr[k]
+        r_i = sp.radius[i]
+        r_j = sp.radius[j]
+        m_i = bo.mass[sp.body[i]]
+        m_j = bo.mass[sp.body[j]]
+        ir_i = sp.i_roll[i]
+        ir_j = sp.i_roll[j]
+        r_star[k] = r_i * r_j / (r_i + r_j)
+        m_star[k] = m_i * m_j / (m_i + m_j)
+        i_star[k] = ir_i * ir_j / (ir_i + ir_j)
+
+
+@wp.kernel
 def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32), n: wp.int32,
                 nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32), builds: wp.array(dtype=wp.int32)):
     """The list's length after the scan of the counts; raise the (sticky) overflow flag if
@@ -269,19 +294,17 @@ def _list_total(offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int
         status[OVERFLOW] = 1
 
 
-@wp.kernel
-def _max_displacement_flag(kin: Kinematics, x_ref: wp.array(dtype=vec3), half_skin: real, flags: wp.array(dtype=wp.int32),
-                           n_spheres: int, chunk: int):
-    # the squared distance settles the spheres that certainly moved less than half the skin
-    # (the margin dwarfs the round-off); the exact test decides the rest
-    sure = half_skin * half_skin * _STILL
-    first = wp.tid() * chunk
-    for i in range(first, wp.min(first + chunk, n_spheres)):
-        d = kin.sphere_x[i] - x_ref[i]
-        d2 = wp.dot(d, d)
-        if d2 >= sure:
-            if wp.sqrt(d2) > half_skin:
-                flags[0] = 1
+@wp.func
+def moved_beyond(x: vec3, x_ref: vec3, half_skin: real):
+    """Whether a sphere now at ``x`` has moved more than ``half_skin`` from ``x_ref``, its position
+    at the last build (the list is then no longer valid; the integration asks for a rebuild). The
+    squared distance settles the spheres that certainly moved less (the margin dwarfs the
+    round-off); the exact test decides the rest."""
+    d = x - x_ref
+    d2 = wp.dot(d, d)
+    if d2 >= half_skin * half_skin * _STILL:
+        return wp.sqrt(d2) > half_skin
+    return False
 
 
 CPU_CELL_FACTOR = 2.0  # default cell on the CPU, in (median diameter + skin); 1 on a GPU
@@ -303,7 +326,11 @@ def default_cell_size(model, skin: float) -> float:
 
 class PairList:
     """Verlet neighbour list of sphere pairs in CSR form (offsets, counts, partners),
-    of fixed capacity.
+    of fixed capacity, with each slot's owner (``owner``: the contact kernel runs over the
+    slots of a range of owners as one loop, see :func:`dem.contacts.pair_forces`) and the
+    pair's effective radius, mass and rolling inertia (``r_star``, ``m_star``, ``i_star``,
+    computed at each build from the model's radii, masses and rolling inertias, which nothing
+    changes in a run).
 
     All arrays are allocated up front, at a capacity of partner slots; the pair history
     of a state (``state.pair_xi``, ``state.pair_mr``) is sized to the same capacity. A
@@ -379,6 +406,7 @@ class PairList:
         self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
         self.capacity = 0
         self.nbr = self._old_nbr = None
+        self.owner = self.r_star = self.m_star = self.i_star = None
         self._old_xi = self._old_mr = None
         self._allocate(max(int(capacity) if capacity is not None else ns, 1))
         self.overflows = 0
@@ -396,6 +424,8 @@ class PairList:
             return new
 
         self.nbr = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.owner = wp.zeros(capacity, dtype=wp.int32, device=dev)
+        self.r_star, self.m_star, self.i_star = (wp.zeros(capacity, dtype=real, device=dev) for _ in range(3))
         self._old_nbr = grown(self._old_nbr, wp.int32)
         self._old_xi = grown(self._old_xi, vec3)
         self._old_mr = grown(self._old_mr, vec3)
@@ -456,8 +486,15 @@ class PairList:
             L.scan(self.counts, self.offsets)
             L.launch(_list_total, 1, [self.offsets, self.counts, ns, self.nbr, self.status, self._builds])
             L.chunked(_search, ns, self._search_args(state, FILL))
+        self._constants()
         self.valid = True
         return self.recover(state) if check else False
+
+    def _constants(self):
+        """The listed pairs' constants (:func:`_pair_constants`), for the slots that fit."""
+        m = self.model
+        self.launcher.chunked(_pair_constants, self.capacity, [m.spheres, m.bodies, self.owner, self.nbr, self.status,
+                                                               self.r_star, self.m_star, self.i_star])
 
     def _sorted(self) -> list:
         return [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]
@@ -466,7 +503,8 @@ class PairList:
         m = self.model
         return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start,
                  self.values] + self._sorted()
-                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self._old_offsets, self._old_counts,
+                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self.owner, self._old_offsets,
+                   self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
 
     def recover(self, state) -> bool:
@@ -482,14 +520,20 @@ class PairList:
         self.launcher.clear()
         self.launcher.chunked(_search, self.model.n_spheres, self._search_args(state, FILL))
         self.status.assign(np.array([need, 0], dtype=np.int32))
+        self._constants()
         self.overflows += 1
         log.debug("pair list overflow (%d pairs): capacity grown to %d", need, self.capacity)
         return True
 
-    def needs_rebuild(self, state, flags, cache) -> None:
-        """Set ``flags[0]`` if a sphere of ``state`` moved more than skin / 2 since the last build
-        (launched through ``cache``, a :class:`dem.launch.LaunchCache`)."""
-        cache.chunked(_max_displacement_flag, self.model.n_spheres, [state.kin, self.x_ref, 0.5 * self.skin, flags])
+    def slots_restored(self):
+        """Write each listed slot's owner (from the counts) and the pairs' constants, after the
+        host set the list's offsets, counts, partners and status (a restored snapshot)."""
+        counts = self.counts.numpy()
+        owners = np.repeat(np.arange(len(counts), dtype=np.int32), counts)
+        if len(owners):
+            wp.copy(self.owner, wp.array(owners, dtype=wp.int32, device=self.model.device), count=len(owners))
+        if self.model.n_spheres:
+            self._constants()
 
     def pairs(self) -> np.ndarray:
         """All listed pairs (owner, partner) as an (n, 2) int array (host)."""

@@ -274,6 +274,7 @@ def restore(sim, path, step: int | None = None):
         put_head(st.pair_xi, r["pair_xi"])
         put_head(st.pair_mr, r["pair_mr"])
         p.status.assign(np.array([n_pairs, 0], dtype=np.int32))
+        p.slots_restored()
         p.valid = bool(r.attrs["pairs_valid"])
         p.builds = int(r.attrs["pair_builds"])
         put(sv.wall_cand, r["wall_cand"])

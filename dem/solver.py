@@ -1,7 +1,8 @@
 """Solver: advances a State by one time step into another (double buffering).
 
 One step (symplectic Euler): wall poses at t -> pair contacts -> wall contacts ->
-integration into the output state -> neighbour-list validity check. Velocity
+integration into the output state (which also checks the neighbour list's validity: a
+sphere that moved more than half the skin asks for a rebuild). Velocity
 Verlet is available as an option (half kick, drift, contacts at the new
 positions, half kick).
 
@@ -296,9 +297,10 @@ class Solver:
             return
         p = self.pairs
         self._cache.chunked(contacts.pair_forces, m.n_spheres,
-                       [kin_state.kin, m.spheres, m.bodies, m.pairs, p.offsets, p.counts, p.nbr, hist_in.pair_xi,
+                       [kin_state.kin, m.spheres, m.pairs, p.offsets, p.counts, p.nbr, p.owner, p.r_star,
+                        p.m_star, p.i_star, hist_in.pair_xi,
                         hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                        loads_state.loads, control.arrays.world_frozen])
+                        loads_state.loads, control.arrays.world_frozen, control.arrays.any_frozen])
         if m.n_walls:
             # over the list's capacity: the kernel stops at the device count, no host value needed
             self._cache.chunked(contacts.wall_forces, m.n_spheres,
@@ -335,7 +337,8 @@ class Solver:
         frozen = control.arrays.world_frozen
         L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
                  [self._flags, state_in.removed, state_out.removed])
-        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen]
+        integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen, self.pairs.x_ref,
+                 0.5 * self.pairs.skin]
         verlet = self.options.integrator == "verlet"
         if not verlet:
             self._update_walls(control, 0)
@@ -351,7 +354,6 @@ class Solver:
             self.compute_loads(state_out, state_in, state_out, state_out, control)
             L.chunked(integrate.verlet_kick, m.n_bodies, [m.bodies, state_out.loads, self.gravity, dt, state_out.kin,
                                                           frozen])
-        self.pairs.needs_rebuild(state_out, self._flags, L)
         if m.n_walls and m.has_moving_walls:
             # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
             L.launch(contacts.wall_drift_flag, m.n_walls,
@@ -367,7 +369,7 @@ class Solver:
         """The arrays a captured graph holds that the host may replace (a list's growth, a
         restored snapshot, State.copy_from): a graph whose fingerprint changed is captured again."""
         p = self.pairs
-        return (p.capacity, p.nbr.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
+        return (p.capacity, p.nbr.ptr, p.owner.ptr, p.r_star.ptr, p.m_star.ptr, p.i_star.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
                 b.pair_xi.ptr, b.pair_mr.ptr, id(control.arrays))
 
     def attach(self, checks):
