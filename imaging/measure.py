@@ -18,7 +18,7 @@ import numpy as np
 from imaging.background import GREEN, METHODS, choose_method, replace_background
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
 from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
-from imaging.mixing import DEFAULT_DDOF, RsdResult, labelling_noise_variance, mixing_indices
+from imaging.mixing import DEFAULT_DDOF, RsdResult, border_shift_pixels, labelling_noise_variance, mixing_indices
 from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, blur_reasons, is_grayscale,
                              material_reasons, outline_contrast, outline_reasons)
 from imaging.resolution import enlarge_mask, reduce, working_shape
@@ -286,7 +286,10 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     RsdResult
         Both RSDs have the image's labelling-noise variance subtracted from the variance
         between tiles (:func:`imaging.mixing.labelling_noise_variance`; recorded as
-        ``labelling_noise_sd``, 0 for a sharp screenshot). Tile edges in full-image
+        ``labelling_noise_sd``, 0 for a sharp screenshot); in a photo (every method
+        except ``exact``) each tile's pellet and sinter counts are first corrected for
+        where the threshold sits on its pellet-sinter borders relative to the other
+        tiles (:func:`imaging.mixing.border_shift_pixels`). Tile edges in full-image
         pixels; ``status`` ``"ok"`` or ``"suspect"`` (material filling the ROI or nearly
         absent, a grayscale image, pellets of the background's colour along an outline
         found by texture), and the settings used.
@@ -316,10 +319,16 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     noise_var = 0.0
     if tiles.kept.any():
         work_h, work_w = work_labels.shape
-        noise_var = labelling_noise_variance(
-            decided_y, decided_threshold, work_labels, kept=tiles.kept,
-            x_edges=np.round(tiles.x_edges * work_w / labels.shape[1]).astype(int).clip(0, work_w),
-            y_edges=np.round(tiles.y_edges * work_h / labels.shape[0]).astype(int).clip(0, work_h))
+        work_edges = dict(kept=tiles.kept,
+                          x_edges=np.round(tiles.x_edges * work_w / labels.shape[1]).astype(int).clip(0, work_w),
+                          y_edges=np.round(tiles.y_edges * work_h / labels.shape[0]).astype(int).clip(0, work_h))
+        noise_var = labelling_noise_variance(decided_y, decided_threshold, work_labels, **work_edges)
+        if seg.method != "exact":
+            spread = edge_spread_px(decided_y, work_labels == PELLET, work_labels == SINTER, seg.material)
+            shift = border_shift_pixels(decided_y, decided_threshold, work_labels, spread_px=spread,
+                                        **work_edges) / seg.scale**2
+            shift = np.clip(shift, -tiles.pellet, tiles.sinter)
+            tiles = replace(tiles, pellet=tiles.pellet + shift, sinter=tiles.sinter - shift)
     result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile,
                                        noise_var=noise_var)
     reasons = material_reasons(labels != BACKGROUND)

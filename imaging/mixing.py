@@ -31,6 +31,8 @@ NOISE_BAND = 0.05
 #: A tile's own Otsu threshold counts only where its two classes differ this much in
 #: luma (as for the threshold map on the illumination-normalised luma).
 NOISE_MIN_CONTRAST = 0.25 / 0.9
+#: A tile's border shift (:func:`border_shift_pixels`) needs this many pixels of each class.
+SHIFT_MIN_PIXELS = 20
 
 
 def labelling_noise_variance(y, threshold, labels, *, x_edges, y_edges, kept, band=NOISE_BAND):
@@ -104,6 +106,112 @@ def labelling_noise_variance(y, threshold, labels, *, x_edges, y_edges, kept, ba
     if offsets.size < 2:
         return 0.0
     return float(np.mean(np.square(sensitivity)) * offsets.var(ddof=1))
+
+
+def _threshold_position(values, threshold, pellet, sinter):
+    """Where the mean threshold sits between the median pellet and sinter luma of one tile:
+    ``(t - m) / c``, limited to +-0.45; NaN with fewer than :data:`SHIFT_MIN_PIXELS` of a class."""
+    if np.count_nonzero(pellet) < SHIFT_MIN_PIXELS or np.count_nonzero(sinter) < SHIFT_MIN_PIXELS:
+        return math.nan
+    high, low = float(np.median(values[pellet])), float(np.median(values[sinter]))
+    if not high > low:
+        return math.nan
+    position = float(threshold[pellet | sinter].mean()) - 0.5 * (high + low)
+    return float(np.clip(position / (high - low), -0.45, 0.45))
+
+
+def border_shift_pixels(y, threshold, labels, *, x_edges, y_edges, kept, spread_px):
+    """Per-tile correction of the pellet pixel count for where the threshold sits on each tile's borders.
+
+    A pellet-sinter edge blurred by a Gaussian of sigma ``spread_px`` crosses a threshold
+    ``t`` at ``spread_px * sqrt(2 pi) * (t - m) / c`` px (to first order) from where it
+    crosses the midpoint ``m`` of the two classes' luma (``c`` their contrast), towards the
+    pellet when ``t > m``: along each px of pellet-sinter border the tile then counts that
+    many pellet pixels as sinter. Per kept tile ``m`` and ``c`` are the median pellet and
+    sinter luma of the tile and ``t`` the mean threshold over its material; the border
+    length is the number of 4-neighbour pellet-sinter pixel pairs times ``pi / 4``. The
+    level of the edge itself (particles darker at their rims) is not known, so only the
+    positions relative to their border-length weighted mean over the image are corrected:
+    the tiles' differences, not a common shift. Each tile's position is itself measured
+    with an error (its medians depend on how its particles meet); the positions are shrunk
+    by the image's reliability ``max(0, 1 - noise / var)``, ``var`` the variance of the
+    relative positions over the tiles and ``noise`` that of their error, a quarter of the
+    variance of the difference between each tile's left and right halves' positions.
+
+    Parameters
+    ----------
+    y : ndarray of float, shape (H, W)
+        The luma the labels were decided on (illumination-normalised where they were).
+    threshold : float or ndarray of float, shape (H, W)
+        The threshold (map) they were decided with.
+    labels : ndarray of uint8, shape (H, W)
+        Pellet / sinter / background labels at the same resolution.
+    x_edges, y_edges : ndarray of int
+        Tile edges in the pixels of ``y``.
+    kept : ndarray of bool, shape (rows, columns)
+        The tiles that count.
+    spread_px : float
+        Edge spread sigma, px (:func:`imaging.segment.edge_spread_px`); not finite: no
+        correction.
+
+    Returns
+    -------
+    ndarray of float, shape (rows, columns)
+        Pellet pixels to add to each tile (and take from its sinter); 0 for tiles not
+        kept or holding fewer than :data:`SHIFT_MIN_PIXELS` pixels of either class, and
+        0 everywhere where fewer than three tiles count or no material pixel lies within
+        :data:`NOISE_BAND` of the contrast of the threshold (sharp edges: a rendered
+        screenshot).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.mixing import border_shift_pixels
+    >>> y = np.where(np.arange(300) % 20 < 10, 0.9, 0.3)[None, :].repeat(100, 0)
+    >>> lab = np.where(y > 0.6, 1, 2).astype(np.uint8)
+    >>> shift = border_shift_pixels(y, 0.6, lab, x_edges=np.array([0, 100, 200, 300]), y_edges=np.array([0, 100]),
+    ...                             kept=np.ones((1, 3), bool), spread_px=1.0)
+    >>> bool(np.abs(shift).max() < 1e-9)
+    True
+    """
+    shift = np.zeros(kept.shape)
+    if not np.isfinite(spread_px):
+        return shift
+    y = np.asarray(y, np.float32)
+    threshold = np.broadcast_to(np.asarray(threshold, np.float32), y.shape)
+    pellet, sinter = labels == PELLET, labels == SINTER
+    if not pellet.any() or not sinter.any():
+        return shift
+    contrast = float(np.median(y[pellet]) - np.median(y[sinter]))
+    if not contrast > 0 or not np.any((pellet | sinter) & (np.abs(y - threshold) < NOISE_BAND * contrast)):
+        return shift  # sharp edges (a rendered screenshot): no border pixel moves with the threshold
+    pairs = np.zeros(y.shape, np.float32)
+    pairs[:, 1:] += (pellet[:, 1:] & sinter[:, :-1]) | (sinter[:, 1:] & pellet[:, :-1])
+    pairs[1:] += (pellet[1:] & sinter[:-1]) | (sinter[1:] & pellet[:-1])
+    tiles, positions, halves, lengths = [], [], [], []
+    for r, c in zip(*np.nonzero(kept)):
+        rows = slice(y_edges[r], y_edges[r + 1])
+        middle = (x_edges[c] + x_edges[c + 1]) // 2
+        parts = [(rows, slice(x_edges[c], x_edges[c + 1])), (rows, slice(x_edges[c], middle)),
+                 (rows, slice(middle, x_edges[c + 1]))]
+        whole, left, right = (_threshold_position(y[p], threshold[p], pellet[p], sinter[p]) for p in parts)
+        length = float(pairs[parts[0]].sum()) * np.pi / 4
+        if math.isnan(whole) or length == 0:
+            continue
+        tiles.append((r, c))
+        positions.append(whole)
+        halves.append(left - right)
+        lengths.append(length)
+    if len(tiles) < 3:
+        return shift
+    positions, halves, lengths = np.asarray(positions), np.asarray(halves), np.asarray(lengths)
+    positions -= float(np.sum(positions * lengths) / np.sum(lengths))
+    halves = halves[np.isfinite(halves)]
+    noise = float(np.var(halves)) / 4 if halves.size > 2 else 0.0
+    reliability = max(0.0, 1.0 - noise / max(float(np.var(positions)), 1e-12))
+    for (r, c), position, length in zip(tiles, positions, lengths):
+        shift[r, c] = reliability * spread_px * math.sqrt(2 * math.pi) * position * length
+    return shift
 
 
 def relative_std(values, *, ddof=DEFAULT_DDOF, noise_var=0.0):
