@@ -317,6 +317,7 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     origin = (origin_mm[0] - x0 * scale, origin_mm[1] - y0 * scale)
     tiles = tile_fractions(labels, mm_per_px=scale, tile_mm=tile_mm, origin_mm=origin, min_occupancy=min_occupancy)
     noise_var = 0.0
+    moved = 0.0
     if tiles.kept.any():
         work_h, work_w = work_labels.shape
         work_edges = dict(kept=tiles.kept,
@@ -329,6 +330,7 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
                                         **work_edges) / seg.scale**2
             shift = np.clip(shift, -tiles.pellet, tiles.sinter)
             tiles = replace(tiles, pellet=tiles.pellet + shift, sinter=tiles.sinter - shift)
+            moved = float(np.abs(shift[tiles.kept]).sum())
     result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile,
                                        noise_var=noise_var)
     reasons = material_reasons(labels != BACKGROUND)
@@ -344,4 +346,4 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     outline = tuple(c + (x0, y0) for c in seg.outline())
     return replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, tile_mm=float(tile_mm),
                    origin_mm=(float(origin_mm[0]), float(origin_mm[1])), background=background,
-                   background_method=seg.method, working_scale=seg.scale, outline=outline)
+                   background_method=seg.method, working_scale=seg.scale, outline=outline, border_shift_px=moved)

@@ -274,7 +274,10 @@ class RsdResult:
     ``background`` (asked for), ``background_method`` (resolved), ``working_scale`` and
     the material ``outline`` (see :class:`imaging.AorResult`). ``labelling_noise_sd`` is
     the square root of the labelling-noise variance subtracted from the between-tile
-    variance of both RSDs (see :func:`labelling_noise_variance`; 0 for a screenshot).
+    variance of both RSDs (see :func:`labelling_noise_variance`; 0 for a screenshot);
+    ``border_shift_px`` the pellet pixels moved between the classes over the kept tiles by
+    the border correction of a photo (the sum of the tiles' absolute shifts, full-image
+    pixels; see :func:`border_shift_pixels`; 0 for a screenshot).
     """
 
     rsd_pellet: float
@@ -295,6 +298,7 @@ class RsdResult:
     working_scale: float = 1.0
     outline: tuple = field(default=(), repr=False)
     labelling_noise_sd: float = 0.0
+    border_shift_px: float = 0.0
 
     def settings(self):
         """How it was measured, JSON-able (for a rig's ``result.json``)."""
@@ -302,7 +306,8 @@ class RsdResult:
                 "tile_mm": self.tile_mm, "origin_mm": None if self.origin_mm is None else list(self.origin_mm),
                 "min_occupancy": self.tiles.min_occupancy, "ddof": self.ddof, "background": self.background,
                 "background_method": self.background_method, "working_scale": self.working_scale,
-                "labelling_noise_sd": self.labelling_noise_sd, "status": self.status,
+                "labelling_noise_sd": self.labelling_noise_sd, "border_shift_px": self.border_shift_px,
+                "status": self.status,
                 "reasons": list(self.reasons)}
 
     def reproduce_command(self, path):

@@ -44,6 +44,9 @@ def test_board_side_light_seed_2_once_0_0101_off_is_within_0_01():
     photo = _lit_photo("board", 2)
     res = measure_rsd(photo.image, mm_per_px=1.0)
     assert res.status == "ok"
+    # the pixels moved are recorded with the settings: a few hundred, well under 1 % of the kept tiles' material
+    material = float(res.tiles.pellet[res.tiles.kept].sum() + res.tiles.sinter[res.tiles.kept].sum())
+    assert 50 < res.settings()["border_shift_px"] == res.border_shift_px < 0.01 * material
     assert abs(res.rsd_pellet - photo.truth["rsd_pellet"]) < 0.009
     assert abs(res.rsd_sinter - photo.truth["rsd_sinter"]) < 0.009
 
@@ -60,5 +63,6 @@ def test_clutter_with_plate_at_blur_1_seed_11_once_wrong_is_within_0_01():
 def test_screenshots_are_not_shifted():
     sample = mixture_image(seed=3)
     res = measure_rsd(sample.image, mm_per_px=1.0, background="exact")
+    assert res.border_shift_px == 0.0
     assert res.rsd_pellet == pytest.approx(sample.truth["rsd_pellet"], abs=1e-12)
     assert res.rsd_sinter == pytest.approx(sample.truth["rsd_sinter"], abs=1e-12)
