@@ -368,8 +368,12 @@ def _segment_mixture(image, *, material, threshold, material_threshold, block_px
     labels[gaps] = BACKGROUND
     if gaps.any():
         spread = edge_spread_px(y, labels == PELLET, sinter & ~gaps, material)
-        resolve_gap_rims(labels, y, gaps, radius_px=rim_px(spread))
-        resolve_thin_valleys(labels, y, radius_px=rim_px(spread))
+        radius = rim_px(spread)
+        if radius > 0:
+            # both rules decide by the same half-depth map: computed once
+            mid = _half_depth(y.astype(np.float32, copy=False), _disc(radius))
+            resolve_gap_rims(labels, y, gaps, radius_px=radius, half_depth=mid)
+            resolve_thin_valleys(labels, y, radius_px=radius, half_depth=mid)
     return labels, y, threshold
 
 
@@ -384,7 +388,7 @@ def _half_depth(y, disc):
     return 0.5 * (cv2.dilate(y, disc) + cv2.erode(y, disc))
 
 
-def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
+def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX, half_depth=None):
     """Give the blurred rims between dark gaps and bright pellets to the gap or the pellet, never to sinter.
 
     A blurred edge from a gap (near black) to a pellet (white) passes through the sinter
@@ -405,6 +409,9 @@ def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
         Dark gaps (see :func:`dark_gaps`).
     radius_px : int
         Half width of the rim, px; 0 leaves the labels as they are.
+    half_depth : ndarray of float32, shape (H, W), optional
+        That midpoint map for ``y`` and ``radius_px``, where the caller already has it
+        (computed here otherwise).
 
     Examples
     --------
@@ -424,13 +431,13 @@ def resolve_gap_rims(labels, y, gaps, *, radius_px=RIM_PX):
     if not rim.any():
         return labels
     y = np.asarray(y, np.float32)
-    mid = _half_depth(y, disc)
+    mid = _half_depth(y, disc) if half_depth is None else half_depth
     labels[rim & (y > mid)] = PELLET
     labels[rim & (y <= mid)] = BACKGROUND
     return labels
 
 
-def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX):
+def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX, half_depth=None):
     """Give the bright side of thin dark valleys next to pellets to the pellets.
 
     A gap too narrow for its blurred luma to reach the gap level (:func:`dark_gaps`) shows
@@ -452,6 +459,9 @@ def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX):
         Luma (normalised by the illumination where :func:`segment_mixture` does so).
     radius_px : int
         Rim half width, px (:func:`rim_px`); 0 leaves the labels as they are.
+    half_depth : ndarray of float32, shape (H, W), optional
+        That midpoint map for ``y`` and ``radius_px``, where the caller already has it
+        (computed here otherwise).
 
     Examples
     --------
@@ -471,6 +481,6 @@ def resolve_thin_valleys(labels, y, *, radius_px=RIM_PX):
     if not valley.any():
         return labels
     y = np.asarray(y, np.float32)
-    mid = _half_depth(y, disc)
+    mid = _half_depth(y, disc) if half_depth is None else half_depth
     labels[valley & (y > mid)] = PELLET
     return labels
