@@ -369,8 +369,9 @@ class Solver:
         """The arrays a captured graph holds that the host may replace (a list's growth, a
         restored snapshot, State.copy_from): a graph whose fingerprint changed is captured again."""
         p = self.pairs
-        return (p.capacity, p.nbr.ptr, p.owner.ptr, p.r_star.ptr, p.m_star.ptr, p.i_star.ptr, p._old_nbr.ptr, p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr,
-                b.pair_xi.ptr, b.pair_mr.ptr, id(control.arrays))
+        return (p.capacity, p.nbr.ptr, p.owner.ptr, p.r_star.ptr, p.m_star.ptr, p.i_star.ptr, p._old_nbr.ptr,
+                p._old_xi.ptr, p._old_mr.ptr, a.pair_xi.ptr, a.pair_mr.ptr, b.pair_xi.ptr, b.pair_mr.ptr,
+                id(control.arrays))
 
     def attach(self, checks):
         """Carry the per-world checks ``checks`` (a :class:`dem.settling.SettleChecks`; None:
