@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh bench|rigs|tests|late|all
-# bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|all
+# smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
 # Compiled kernels are kept in /tmp/warpcache (only /tmp survives between calls on a warm machine);
@@ -17,6 +17,14 @@ mkdir -p "$OUT" "$WARP_CACHE_PATH"
 [ -d .wcache ] && cp -rn .wcache/. "$WARP_CACHE_PATH/"
 what=${1:-all}
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee "$OUT/gpu_card.txt"
+# smoke: a small box captured and eager, and a small batch, before anything long (each a few seconds)
+if [ "$what" = smoke ] || [ "$what" = all ]; then
+  {
+    timeout ${TS:-60} python3 bench/settle_box.py --device cuda:0 --n 1000 --steps 2000
+    timeout ${TS:-60} python3 bench/settle_box.py --device cuda:0 --n 1000 --steps 500 --eager
+    timeout ${TS:-60} python3 bench/settle_box.py --device cuda:0 --n 1000 --worlds 4 --steps 1000 --vary-friction
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_smoke.log"
+fi
 if [ "$what" = bench ] || [ "$what" = all ]; then
   {
     one=$(timeout ${T1:-140} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-5000} 2>&1)
@@ -50,6 +58,13 @@ if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
     > "$OUT/gpu_tests_cuda.log" 2>&1
   wait
   tail -n 14 "$OUT/gpu_tests_cpu.log" "$OUT/gpu_tests_cuda.log"
+fi
+# env: the machine's Python packages, and the screenshot-measuring rig tests with their files kept in $OUT/pt
+if [ "$what" = env ]; then
+  python3 -c "import sys, numpy, scipy, cv2, skimage, h5py, click; print(sys.version.split()[0], 'numpy', numpy.__version__, 'scipy', scipy.__version__, 'cv2', cv2.__version__, 'skimage', skimage.__version__, 'h5py', h5py.__version__, 'click', click.__version__)" 2>&1 | tee "$OUT/gpu_env.txt"
+  timeout ${TE:-120} python3 -m pytest -q -p no:cacheprovider tests/calibrate/test_rig_runs.py -k "cli_rig_render or bin_heap_forms" \
+    --basetemp="$OUT/pt" --tb=short > "$OUT/gpu_env_tests.log" 2>&1
+  tail -n 5 "$OUT/gpu_env_tests.log"
 fi
 if [ "$what" = rigs ] || [ "$what" = all ] || [ "$what" = late ]; then
   for r in ${RIGS:-ledge bin bulk_density bin_mixture}; do

@@ -27,9 +27,17 @@ def _version() -> str:
     return package_version() + (f" (git {rev})" if rev else "")
 
 
+def _print_version(ctx, _param, value):
+    """``--version``: the installed version and the checkout's revision; "unknown" when run
+    from a source tree that was not installed (click's own option raises there)."""
+    if value and not ctx.resilient_parsing:
+        click.echo(f"segcal dem {_version()}")
+        ctx.exit()
+
+
 @click.group()
-@click.version_option(message="segcal dem %(version)s", version=None, package_name="segcal",
-                      prog_name="dem")
+@click.option("--version", is_flag=True, expose_value=False, is_eager=True, callback=_print_version,
+              help="Show the version and exit.")
 @click.option("-v", "--verbose", is_flag=True, help="Log progress details.")
 def main(verbose):
     """segcal DEM engine."""

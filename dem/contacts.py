@@ -418,20 +418,21 @@ def _contacts_with_wall(
             if dist >= reach:
                 continue
             keep = int(1)
-            if region == EDGE_OR_VERTEX and apply != 0:
-                if any_face == 1:
-                    keep = 0
-                else:
-                    # keep an edge/vertex point once: from the lowest triangle index that shares it
-                    tol = real(1e-9) * r
-                    other = int(0)
-                    q2 = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
-                    while wp.mesh_query_aabb_next(q2, other):
-                        if other < face:
-                            a2, b2, c2 = _mesh_triangle(wa, k, other)
-                            cp2, region2 = closest_on_triangle(xl, a2, b2, c2)
-                            if wp.length(cp2 - cp) <= tol:
-                                keep = 0
+            if region == EDGE_OR_VERTEX and apply != 0 and any_face == 1:
+                keep = 0
+            elif apply != 0:
+                # keep a contact point once: from the lowest triangle index that gives the same point
+                # in the same region (a shared edge or vertex; also a point on a shared edge that two
+                # triangles both class as interior, which rounding decides: FMA on a GPU does)
+                tol = real(1e-9) * r
+                other = int(0)
+                q2 = wp.mesh_query_aabb(wa.mesh[k], lo, hi)
+                while wp.mesh_query_aabb_next(q2, other):
+                    if other < face:
+                        a2, b2, c2 = _mesh_triangle(wa, k, other)
+                        cp2, region2 = closest_on_triangle(xl, a2, b2, c2)
+                        if region2 == region and wp.length(cp2 - cp) <= tol:
+                            keep = 0
             if keep == 1:
                 if apply != 0:
                     nl = wp.normalize(wp.cross(bb - a, cc - a))

@@ -129,9 +129,13 @@ class LaunchCache:
         # storage per call, an allocation that a graph's conditional body cannot hold); on the
         # CPU Warp's scan is recorded into the graph as it is
         self.own_scan = self.device.is_cuda
-        self._scan_sums: dict = {}
+        # the chunk sums of every scan (at most SCAN_CHUNKS of them, whatever the length), allocated
+        # here: an array allocated lazily inside a capture (a graph's first launch after a restored
+        # snapshot, before any eager rebuild) fails the capture and leaves a dangling pointer
+        self._chunk_sums = wp.zeros(SCAN_CHUNKS, dtype=wp.int32, device=self.device)
         self._capturing = False
         self._views: dict = {}  # host views of condition flags (CPU)
+        self._heads: dict = {}  # first-element views of condition records (CUDA)
 
     @staticmethod
     def _signature(inputs, vary) -> tuple:
@@ -162,8 +166,7 @@ class LaunchCache:
     def scan(self, a, out):
         """Exclusive scan of the int32 array ``a`` into ``out`` (same length), capturable on
         every device: Warp's ``array_scan`` on the CPU; with :attr:`own_scan` (CUDA), three
-        launches of the engine's own (chunk sums, their scan, the chunks), no allocation
-        after the first call for a length."""
+        launches of the engine's own (chunk sums, their scan, the chunks), no allocation."""
         n = a.shape[0]
         if not self.own_scan:
             wp.utils.array_scan(a, out, inclusive=False)
@@ -172,9 +175,7 @@ class LaunchCache:
             return
         chunk = (n + SCAN_CHUNKS - 1) // SCAN_CHUNKS
         threads = (n + chunk - 1) // chunk
-        sums = self._scan_sums.get(threads)
-        if sums is None:
-            sums = self._scan_sums[threads] = wp.zeros(threads, dtype=wp.int32, device=self.device)
+        sums = self._chunk_sums
         self.launch(_scan_chunk_sums, threads, [a, sums, n, chunk])
         self.launch(_scan_sums, 1, [sums, threads])
         self.launch(_scan_chunks, threads, [a, sums, out, n, chunk])
@@ -184,7 +185,7 @@ class LaunchCache:
         """``body(**kwargs)`` if ``flag[0]`` is nonzero: a device condition when captured, a
         host read of the flag otherwise (on the CPU through a NumPy view of its memory)."""
         if self._capturing or not self.device.is_cpu:
-            wp.capture_if(flag, on_true=body, **kwargs)
+            wp.capture_if(self._head(flag), on_true=body, **kwargs)
             return
         view = self._views.get(id(flag))
         if view is None or view[0] is not flag:
@@ -194,7 +195,18 @@ class LaunchCache:
 
     def loop(self, flag, body, **kwargs):
         """``body(**kwargs)`` while ``flag[0]`` is nonzero (the body clears it)."""
-        wp.capture_while(flag, body, **kwargs)
+        wp.capture_while(self._head(flag), body, **kwargs)
+
+    def _head(self, flag):
+        """``flag[0:1]``, kept per flag: Warp reads an uncaptured CUDA condition by copying the
+        whole array into a one-element host buffer, so a record of several slots (the
+        solver's run record) must be passed as its first element only."""
+        if self.device.is_cpu or flag.shape[0] == 1:
+            return flag
+        hit = self._heads.get(id(flag))
+        if hit is None or hit[0] is not flag:
+            hit = self._heads[id(flag)] = (flag, flag[0:1])
+        return hit[1]
 
     def capture(self, issue):
         """The graph of what ``issue()`` launches (nothing runs now)."""

@@ -2,6 +2,7 @@
 worker killed mid-batch on a local cluster of pinned worker processes (on the CPU: the
 pinning is CUDA_VISIBLE_DEVICES, which a CPU run ignores) losing no run and repeating none."""
 
+import importlib.util
 import math
 import os
 import signal
@@ -22,6 +23,8 @@ from calibrate.stages import Context, bulk_density
 from campaign_files import tiny_campaign
 
 GiB = 2**30
+# dask is declared (the `dask` extra) and installed by .ci/setup; a GPU host without it skips these
+needs_dask = pytest.mark.skipif(importlib.util.find_spec("dask") is None, reason="dask is not installed")
 
 
 # ------------------------------------------------------------------ --gpus values
@@ -141,6 +144,7 @@ def _kill_when_busy(executor, killed, delay_s=0.3, limit_s=120.0):
         time.sleep(0.2)
 
 
+@needs_dask
 @pytest.mark.parametrize("cluster", ["pinned", "local"])
 def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path, cluster):
     """Two worker processes run the tiny bulk-density stage (2 runs): ``pinned``, one per
@@ -205,6 +209,7 @@ def test_a_worker_killed_mid_batch_loses_no_run(serial_reference, tmp_path, clus
     assert len(decision["pellet"]["iterations"]) == 2
 
 
+@needs_dask
 def test_a_batch_too_big_for_a_card_goes_in_parts(tmp_path):
     executor = DaskExecutor(workers=1)
     try:

@@ -23,6 +23,8 @@ def _stage(directory, campaign_file, executor, batch=1):
 
 @pytest.mark.parametrize("kind", ["processes", "batch", "dask", "scheduler"])
 def test_executors_give_the_serial_kpis(serial_reference, tmp_path, kind):
+    if kind in ("dask", "scheduler"):
+        pytest.importorskip("dask.distributed", reason="dask is not installed (declared, and installed by .ci/setup)")
     campaign_file, reference, _ = serial_reference
     ref_decision, ref_runs, ref_batches = _stage(reference, None, SerialExecutor())
     assert len(ref_runs) == 2 and len(ref_batches) == 2

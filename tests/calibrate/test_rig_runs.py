@@ -175,6 +175,6 @@ def test_cli_rig_render_measure_saved_output(device, tmp_path):
     assert f"reproduce: {cmd}" in r.output
     args = shlex.split(cmd)[1:] + ["--out", str(tmp_path / "again-aor")]
     i = CliRunner().invoke(imaging_main, args)
-    assert i.exit_code == 0, i.output
+    assert i.exit_code == 0, (i.output, r.output)
     summary = json.loads((tmp_path / "again-aor" / "summary.json").read_text())
     assert summary["metrics"]["aor_deg"]["mean"] == pytest.approx(res["kpis"]["aor"], abs=1e-9)

@@ -18,6 +18,7 @@ from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import NonFiniteStateError, SolverOptions
 from dem.state import MAX_WALL_CONTACTS
+from repeat_tolerance import GPU_CPU_RTOL, assert_repeat_close
 from test_list_capacity import _all_pointers, _pile
 
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
@@ -72,18 +73,17 @@ def _snapshot(sim):
     return out
 
 
-def _assert_same(got, ref, exact):
-    """Equal arrays (``exact``: the CPU), else equal to round-off (a GPU: atomic sums in another
-    order; there the pair history is compared only where both lists have the same length, a
-    rebuild a step apart giving another, equally valid, list)."""
+def _assert_same(got, ref, exact, rtol=1e-8):
+    """Equal arrays (``exact``: the CPU), else equal within ``rtol`` (a GPU: atomic sums in another
+    order, see repeat_tolerance; there the pair history is compared only where both lists have
+    the same length, a rebuild a step apart giving another, equally valid, list)."""
     for key in ref:
         if not exact and got[key].shape != ref[key].shape:
             continue
         if exact or ref[key].dtype.kind in "ib":
             assert np.array_equal(got[key], ref[key]), key
         else:
-            scale = max(1.0, float(np.max(np.abs(ref[key]), initial=0.0)))
-            np.testing.assert_allclose(got[key], ref[key], rtol=0, atol=1e-8 * scale, err_msg=key)
+            assert_repeat_close(got[key], ref[key], 1.0, key, rtol=rtol)
 
 
 def _script(sim, ids):
@@ -253,7 +253,8 @@ def test_overflow_in_a_graph_grows_the_list_and_captures_again(device, integrato
     assert pg.overflows == pe.overflows and pg.builds == pe.builds or device != "cpu"
     assert graph.solver._cache.captures >= 1 + pg.overflows - 1  # captured again after each regrowth in a graph
     assert np.array_equal(pg.pairs(), pe.pairs()) if device == "cpu" else pg.total > 800
-    _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu")
+    # on a GPU against the CPU's eager run (1500 steps of a forming pile): GPU_CPU_RTOL
+    _assert_same(_snapshot(graph), _snapshot(eager), exact=device == "cpu", rtol=GPU_CPU_RTOL)
 
 
 def test_graph_replays_without_capturing_again_or_reallocating(device):
@@ -311,7 +312,14 @@ def test_own_scan_is_the_exclusive_prefix_sum(device, n):
     b = rng.integers(0, 9, n).astype(np.int32)
     a.assign(b)
     cache.replay(graph)
-    assert np.array_equal(out.numpy(), np.concatenate([[0], np.cumsum(b)[:-1]]))
+    want = np.concatenate([[0], np.cumsum(b)[:-1]])
+    assert np.array_equal(out.numpy(), want)
+    # a scan captured before any eager one (a run restored from a snapshot captures its first
+    # rebuild so): nothing may be allocated inside the capture (CUDA refuses it in a graph's body)
+    fresh, out2 = LaunchCache(device), wp.zeros(n, dtype=wp.int32, device=device)
+    fresh.own_scan = True
+    fresh.replay(fresh.capture(lambda: fresh.scan(a, out2)))
+    assert np.array_equal(out2.numpy(), want)
 
 
 def test_count_scan_fill_lists_inside_a_graph(device):

@@ -13,6 +13,7 @@ from dem.materials import Interaction, Material
 from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
+from repeat_tolerance import assert_repeat_close
 
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
 STEEL = Material("steel", 7800.0, 1e7, 0.25)
@@ -98,7 +99,7 @@ def test_overflow_grows_the_list_and_keeps_the_trajectory(device):
         if device == "cpu":
             assert np.array_equal(a, c)
         else:
-            np.testing.assert_allclose(a, c, rtol=0, atol=1e-9 * max(1.0, np.max(np.abs(c))))
+            assert_repeat_close(a, c)
 
 
 def _history(sim):

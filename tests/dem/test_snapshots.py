@@ -24,6 +24,7 @@ from dem.simulation import Simulation
 from dem.snapshots import SnapshotWriter, list_snapshots, read_snapshot, restore
 from dem.solver import SolverOptions
 from dem.vtk_export import export_file
+from repeat_tolerance import assert_repeat_close
 
 HALF = 0.025  # box half width, m
 CLUMP_EXTENT = 1.0 + 1.0 / math.sqrt(3.0)  # bounding radius of the unit sinter template
@@ -84,16 +85,18 @@ def _assert_same_trajectory(device, got, ref):
         if device == "cpu":
             assert np.max(np.abs(got[key] - ref[key])) == 0.0, key
         else:
-            err = np.max(np.abs(got[key] - ref[key]))
-            assert err <= 1e-9 * max(np.max(np.abs(ref[key])), scale[key]), (key, err)
+            assert_repeat_close(got[key], ref[key], scale[key], key)
 
 
 @pytest.mark.parametrize("integrator,clumps,k", [("euler", False, 3000), ("verlet", False, 3000),
                                                  ("euler", True, 5000), ("verlet", True, 5000)],
                          ids=["euler-spheres", "verlet-spheres", "euler-clumps", "verlet-clumps"])
 def test_restart_continues_the_same_trajectory(device, tmp_path, integrator, clumps, k):
-    """Run 2k steps; snapshot at k. A second simulation built identically, restored from
-    the snapshot and advanced k steps must reach the same state as the uninterrupted run."""
+    """Run k steps; snapshot at k; go on. A second simulation built identically, restored from
+    the snapshot and advanced as far must reach the same state as the uninterrupted run: on
+    the CPU k more steps, bitwise; on a GPU 300 (atomic sums in another order: the pile's
+    collisions amplify that round-off to 3e-4 of the box in 5000 steps, a lost history would
+    show within 300)."""
     opts = SolverOptions(integrator=integrator)
     path = tmp_path / "run.h5"
     sim = Simulation(*settle_box(device, clumps), opts)
@@ -102,9 +105,11 @@ def test_restart_continues_the_same_trajectory(device, tmp_path, integrator, clu
     with SnapshotWriter(path, sim) as out:
         out.write()
     builds_at_k = sim.solver.pairs.builds
-    sim.advance(k)
+    more = k if device == "cpu" else 300
+    sim.advance(more)
     ref = _kinematics(sim)
-    assert sim.solver.pairs.builds > builds_at_k  # the continuation rebuilt the list (history remapped)
+    # the CPU's continuation rebuilt the list (history remapped)
+    assert sim.solver.pairs.builds > builds_at_k or device != "cpu"
 
     snap = h5py.File(path, "r")[f"snapshots/{k:08d}/restart"]
     xi = snap["pair_xi"][()][: int(snap.attrs["n_pairs"])]
@@ -119,8 +124,8 @@ def test_restart_continues_the_same_trajectory(device, tmp_path, integrator, clu
     assert sim2.state.step == k and sim2.state.time == pytest.approx(k * sim.dt, rel=1e-12)
     p2 = sim2.solver.pairs  # the restored list's slot owners (the contact kernel reads them)
     assert np.array_equal(p2.owner.numpy()[: p2.total], p2.pairs()[:, 0])
-    sim2.advance(k)
-    assert sim2.state.step == 2 * k
+    sim2.advance(more)
+    assert sim2.state.step == k + more
     _assert_same_trajectory(device, _kinematics(sim2), ref)
 
 

@@ -148,6 +148,23 @@ def test_mesh_from_stl_matches_the_mesh(device, tmp_path, case):
     np.testing.assert_allclose(loaded.model.wall_force()[wid2], [0, 0, -mass * G], rtol=0, atol=1e-6 * mass * G)
 
 
+def test_a_triangle_given_twice_counts_once(device):
+    """An STL that holds a triangle twice (common in exported files): a sphere resting on it
+    rests as on the mesh without the copy, one contact of one Hertz overlap, not two. (The
+    same rule keeps a point on a shared edge once when both triangles class it as interior,
+    which rounding decides: FMA on a GPU did, 2^(2/3) too little overlap.)"""
+    x0 = np.array([0.01, -0.02, R])
+    once, _ = _rest(device, lambda b, w, s: b.add_mesh(w, SQUARE_V, SQUARE_T, s), x0, (0, 0, -1))
+    twice, wid = _rest(device, lambda b, w, s: b.add_mesh(w, SQUARE_V, np.vstack([SQUARE_T, SQUARE_T[:1]]), s),
+                       x0, (0, 0, -1))
+    assert int(twice.state.wall_hist.count.numpy()[0]) == 1
+    mass = twice.model.host["body_mass"][0]
+    delta = hertz_overlap(mass, effective_youngs(PELLET, STEEL), R)
+    assert R - twice.state.positions()[0, 2] == pytest.approx(delta, rel=1e-3)
+    np.testing.assert_allclose(twice.state.positions(), once.state.positions(), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(twice.model.wall_force()[wid], [0, 0, -mass * G], rtol=0, atol=1e-6 * mass * G)
+
+
 # ---------------------------------------------------------------------------- moving walls
 def test_rising_plane_carries_a_resting_sphere(device):
     """A floor moving up at v from t = 0: after the start-up transient the sphere moves

@@ -13,6 +13,7 @@ from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.solver import SolverOptions
 from dem.timestep import hertz_contact
+from repeat_tolerance import assert_repeat_close
 
 G = 9.81
 GRAIN = Material("grain", 2500.0, 1e7, 0.25)
@@ -51,7 +52,7 @@ def _assert_equal(device, a, b, scale):
     if device == "cpu":
         assert np.max(np.abs(a - b)) == 0.0
     else:
-        assert np.max(np.abs(a - b)) <= 1e-9 * scale
+        assert_repeat_close(a, b, scale)
 
 
 def test_identical_worlds_match_a_single_world_run(device):
