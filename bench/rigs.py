@@ -1,7 +1,7 @@
 """Scenes of the paper (design/benchmarks.md): wall seconds per simulated second of each
 rig, at paper scale (coarse 1) by default, on one device, alone or as batches.
 
-    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE]
+    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE] [--profile]
 
 Runs every rig through all its stages as batches of K worlds (K parameter sets: the
 rig's default point with seeds 1..K; ``--cap`` limits every stage cap to S simulated
@@ -15,6 +15,7 @@ seconds, for slow devices) and prints one line per rig and K:
 """
 
 import argparse
+import contextlib
 import dataclasses
 import logging
 import time
@@ -25,6 +26,8 @@ import warp as wp
 from calibrate.rigs import get_rig
 from calibrate.rigs.batch import base_config, build_batch, drive
 from dem.devices import init_warp
+from dem.launch import StepPolicy
+from stage_timer import StageTimer  # bench/stage_timer.py, beside this script
 
 RIGS = ("bulk_density", "ledge", "bin", "bin_mixture")
 
@@ -48,6 +51,8 @@ def main():
     ap.add_argument("--seed", type=int, default=1, help="seed of the first world (world k gets seed + k)")
     ap.add_argument("--scene", default=None, help="a rig scene file whose settings replace the packaged scene's")
     ap.add_argument("--material", default=None, help="material of the single-material rigs (default: the rig's)")
+    ap.add_argument("--profile", action="store_true",
+                    help="step eagerly and time every kernel and stage (bench/stage_timer.py), a table per rig and K")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING)
@@ -62,8 +67,17 @@ def main():
             wp.synchronize()
             t0 = time.perf_counter()
             batch = build_batch(rig, params, cfg, a.device)
-            res = drive(batch)
-            wp.synchronize()
+            timer = contextlib.nullcontext()
+            if a.profile:  # the timer wraps Python launches: eager steps
+                batch.sim.solver.policy = StepPolicy(a.device, graph_steps=0)
+                timer = StageTimer(batch.sim.model.device)
+            with timer:
+                res = drive(batch)
+                wp.synchronize()
+            if a.profile:
+                steps = batch.sim.state.step
+                print(f"stage times of rig {name}, {k} worlds, over {steps} steps:\n"
+                      f"{timer.report(time.perf_counter() - t0, steps)}", flush=True)
             total = time.perf_counter() - t0
             sim_s = max(r.sim_time for r in res)
             wall = res[0].wall_s

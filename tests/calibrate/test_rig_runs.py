@@ -58,7 +58,9 @@ def test_ledge_pellets_aor_image_and_positions(device, tmp_path):
     assert info["door_opened_at"] == pytest.approx(res.stages[1]["t_end"], abs=1e-12)
     # before the door opened nothing had left the box
     snap = read_snapshot(tmp_path / "snapshots.h5", res.details["snapshot_steps"]["settle"])
-    assert int(snap["removed"][0]) <= 0.05 * mb["inserted"]  # a few bounce out while pouring at coarse x3
+    # a few bounce out while pouring at coarse x3: seeds 1-16 as one batch on the CPU lost 3 to 12 of
+    # 144-175 (mean 4.0 %, max 7.9 %; bench/ledge_door_losses.py); seed 1 on an H100 14 of 163
+    assert int(snap["removed"][0]) <= 0.10 * mb["inserted"]
     assert 25.0 < res.kpis["aor"] < 60.0
     assert abs(res.kpis["aor"] - res.kpis["aor_positions"]) < 2.0
     doc = json.loads((tmp_path / "world_000" / "result.json").read_text())
