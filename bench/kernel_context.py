@@ -3,7 +3,7 @@ replayed in order, each timed, so that each kernel finds the caches as the step 
 (bench/kernel_times.py replays one kernel alone, on data it has just touched: it hides the
 misses that the step's other kernels cause).
 
-    PYTHONPATH=. python bench/kernel_context.py STATE.npz [--rounds 5] [--reps 30]
+    PYTHONPATH=. python bench/kernel_context.py STATE.npz [--rounds 5] [--reps 30] [--sphere-orientation off]
 
 STATE.npz: settled kinematics as ``kernel_times.py --state`` writes them (written here after
 ``--settle`` steps if it does not exist). Prints per kernel the best of ``--rounds`` rounds of
@@ -35,10 +35,12 @@ def main():
     ap.add_argument("--settle", type=int, default=4500)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--reps", type=int, default=30)
+    ap.add_argument("--sphere-orientation", choices=("on", "off"), default="on",
+                    help="ModelBuilder.sphere_orientation of the replayed steps (the state file is the same)")
     args = ap.parse_args()
     wp.config.quiet = True
     wp.init()
-    model, state = build(args.n, 1, "cpu")
+    model, state = build(args.n, 1, "cpu", sphere_orientation=args.sphere_orientation == "on")
     if os.path.exists(args.state):
         saved = np.load(args.state)
         for f in FIELDS:

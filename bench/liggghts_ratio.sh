@@ -16,6 +16,9 @@
 # with other jobs it also prints a CPU-time ratio: each code's particle-steps per second of the CPU
 # time it got (segcal: process time of the measured loop; LIGGGHTS: its loop time times its CPU
 # share, from /usr/bin/time), which time-sharing with other jobs disturbs less than wall time.
+# segcal runs with single spheres' orientations off (settle_box.py --sphere-orientation off), as
+# LIGGGHTS' nve/sphere tracks no orientation; SPHERE_ORIENTATION=on integrates them (the engine's
+# default). The BENCH line says which (sphere_orientation=on|off).
 set -euo pipefail
 
 N=${1:-27000}
@@ -25,6 +28,7 @@ PEERS=${PEERS:-$ROOT/../shared/peers}
 [ -d "$PEERS" ] || PEERS=/work/shared/peers
 PYTHON=${PYTHON:-$ROOT/.venv/bin/python}
 [ -x "$PYTHON" ] || PYTHON=/work/main/.venv/bin/python
+ORIENT=${SPHERE_ORIENTATION:-off}
 PIN_A=() PIN_B=()
 if [ -n "${CORES:-}" ]; then
     read -r CORE_A CORE_B <<< "$CORES"
@@ -36,9 +40,11 @@ command -v liggghts > /dev/null || { echo "liggghts not found (apt-get install -
 cd "$WORK"
 python3 "$PEERS/make_init.py" "$N" init.data > /dev/null
 # compile segcal's kernels first (a short run), so that the timed run starts at once
-PYTHONPATH=$ROOT "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n 1000 --steps 40 > /dev/null
+PYTHONPATH=$ROOT "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n 1000 --steps 40 --sphere-orientation "$ORIENT" \
+    > /dev/null
 
 PYTHONPATH=$ROOT "${PIN_A[@]}" "$PYTHON" "$ROOT/bench/settle_box.py" --device cpu --n "$N" --steps "$STEPS" \
+    --sphere-orientation "$ORIENT" \
     > segcal.txt 2> segcal.err &
 SEG=$!
 runs=0

@@ -1,7 +1,7 @@
 """settle-box benchmark of design/benchmarks.md: N = n^3 spheres settling in a closed box.
 
     python bench/settle_box.py --device cpu --n 27000 [--steps 5000] [--worlds W] [--eager | --graph-steps K] [--profile]
-        [--clumps]
+        [--clumps] [--sphere-orientation off]
 
 Prints one line: BENCH case=settle-box device=... N=... worlds=... steps=... psps=... contacts_pp=... ke=...
 launch=graph|eager us_per_step=... (float32 with SEGCAL_DEM_PRECISION=float32 in the environment; the
@@ -10,6 +10,9 @@ line says which). ``us_per_step`` is the wall time of a step averaged over the m
 process's CPU time instead of wall time (on a machine shared with other jobs, the time this process
 actually ran; the CPU device runs kernels on the calling thread). N need not be a cube: the
 first N sites of the smallest cubic lattice that holds them (a 70-body world, say).
+``--sphere-orientation off`` builds the model with ``ModelBuilder(sphere_orientation=False)``
+(single spheres' orientations not integrated, as LIGGGHTS' nve/sphere keeps none; every other
+quantity the same to the bit); the line says ``sphere_orientation=on|off``.
 """
 
 import argparse
@@ -37,12 +40,13 @@ log = logging.getLogger("settle_box")
 DIMER = ([(-0.25, 0.0, 0.0), (0.25, 0.0, 0.0)], [0.25, 0.25])  # --clumps: two spheres of D/4, 1 D long
 
 
-def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None, clumps: bool = False):
+def build(n_total: int, worlds: int, device: str, seed: int = 1, frictions=None, clumps: bool = False,
+          sphere_orientation: bool = True):
     n = round(n_total ** (1.0 / 3.0))
     while n**3 < n_total:
         n += 1
     L = n * SPACING
-    b = ModelBuilder(gravity=(0.0, 0.0, -9.81))
+    b = ModelBuilder(gravity=(0.0, 0.0, -9.81), sphere_orientation=sphere_orientation)
     mat = b.add_material(Material("sphere", 3985.0, 1e8, 0.25))
     wall = b.add_material(Material("wall", 3985.0, 1e8, 0.25))
     dimer = b.add_template("dimer", *DIMER) if clumps else None
@@ -85,6 +89,8 @@ def main():
     ap.add_argument("--vary-friction", action="store_true", help="batched-worlds case: own sliding/rolling per world")
     ap.add_argument("--clumps", action="store_true",
                     help="clump case: every body a dimer of two spheres of D/4 (N bodies, 2 N spheres; psps counts bodies)")
+    ap.add_argument("--sphere-orientation", choices=("on", "off"), default="on",
+                    help="integrate single spheres' orientations (ModelBuilder.sphere_orientation; default on)")
     ap.add_argument("--eager", action="store_true", help="eager stepping (SolverOptions.graph_steps=0)")
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph launch (default: all)")
     args = ap.parse_args()
@@ -95,7 +101,8 @@ def main():
     if args.vary_friction:
         rng = np.random.default_rng(7)
         frictions = list(zip(rng.uniform(0.2, 0.9, args.worlds), rng.uniform(0.0, 0.5, args.worlds)))
-    model, state = build(args.n, args.worlds, args.device, frictions=frictions, clumps=args.clumps)
+    model, state = build(args.n, args.worlds, args.device, frictions=frictions, clumps=args.clumps,
+                         sphere_orientation=args.sphere_orientation == "on")
     graph_steps = 0 if args.eager or args.profile else args.graph_steps  # the timer wraps Python launches
     sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim, graph_steps=graph_steps))
     launch = "graph" if sim.solver.policy.captured else "eager"
@@ -119,6 +126,7 @@ def main():
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
         f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim} "
         f"launch={launch}{'' if graph_steps is None else f' graph_steps={graph_steps}'} "
+        f"sphere_orientation={args.sphere_orientation} "
         f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f} cpu_s={cpu:.2f} "
         f"cpu_psps={args.n * args.worlds * (args.steps - args.warmup) / cpu:.3g}"
     )

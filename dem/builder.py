@@ -27,7 +27,7 @@ import numpy as np
 from .clump import clump_mass_properties
 from .materials import Interaction, Material
 from .motion import STATIC, Motion
-from .validation import check_positive, check_vector
+from .validation import check_bool, check_positive, check_vector
 from .walls import FACE_NAMES, Wall, frame_from_axes, frame_from_normal
 
 INFINITE_DOMAIN = 1e30
@@ -109,10 +109,18 @@ class ModelBuilder:
     ----------
     gravity : (3,) float
         Gravitational acceleration, m/s^2, the same in every world.
+    sphere_orientation : bool
+        Integrate the orientation of single spheres (default True). A single sphere's
+        orientation enters no force (its sphere sits at its centre, w = L / I), so False keeps
+        each single sphere's quaternion as built (or as activated) and saves its update; every
+        other quantity is the same to the bit with symplectic Euler (velocity Verlet's second
+        half kick turns L through the orientation, so there they agree to round-off). Clumps
+        always integrate their orientation.
     """
 
-    def __init__(self, gravity=(0.0, 0.0, -9.81)):
+    def __init__(self, gravity=(0.0, 0.0, -9.81), sphere_orientation: bool = True):
         self.gravity = check_vector("gravity", gravity)
+        self.sphere_orientation = check_bool("sphere_orientation", sphere_orientation)
         self.materials: list[Material] = []
         self.templates: list[Template] = []
         self._interactions: dict[tuple[int, int, int | None], Interaction] = {}

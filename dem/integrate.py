@@ -107,7 +107,8 @@ def _single_sphere(n_s: int, inv_i: vec3):
 def advance_bodies(
     bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
     lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
-    frozen: wp.array(dtype=wp.int32), x_ref: wp.array(dtype=vec3), half_skin: real, n_bodies: int, chunk: int,
+    frozen: wp.array(dtype=wp.int32), x_ref: wp.array(dtype=vec3), half_skin: real, orient_spheres: int,
+    n_bodies: int, chunk: int,
 ):
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
     drift by dt, place the spheres, remove bodies outside their world's domain and
@@ -120,7 +121,8 @@ def advance_bodies(
     Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
     body's position (no rotation of an offset), w = L / I, and the orientation is advanced
     by :func:`sphere_orientation` (renormalised without a square root or a division, so
-    that it no longer needs a pass of its own to overlap across bodies)."""
+    that it no longer needs a pass of its own to overlap across bodies), or with
+    ``orient_spheres`` 0 (``Model.sphere_orientation`` False) copied: it enters no force."""
     first = wp.tid() * chunk
     for b in range(first, wp.min(first + chunk, n_bodies)):
         s0 = bo.sphere_start[b]
@@ -147,7 +149,10 @@ def advance_bodies(
         if _single_sphere(n_s, inv_i):
             w = L * inv_i[0]
             out.sphere_x[s0] = x
-            out.body_q[b] = sphere_orientation(kin.body_q[b], w, dt)
+            if orient_spheres != 0:
+                out.body_q[b] = sphere_orientation(kin.body_q[b], w, dt)
+            else:
+                out.body_q[b] = kin.body_q[b]
             if moved_beyond(x, x_ref[s0], half_skin):
                 flags[FLAG_REBUILD] = 1
         else:

@@ -57,6 +57,7 @@ class Model:
         self.n_spheres = len(h["sphere_radius"])
         self.n_walls = len(self.wall_specs)
         self.gravity = tuple(b.gravity)
+        self.sphere_orientation = b.sphere_orientation  # integrate single spheres' q (ModelBuilder)
         M = len(self.materials)
         W = self.n_worlds
         dev = self.device

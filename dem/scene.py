@@ -12,6 +12,8 @@ m, times in s, angles in rad. Example (``assets/scenes/drop.toml``)::
     worlds = 1                # replicas of the scene, each with its own seed
     max_removed_fraction = 0.01   # share of a world's bodies that may leave the domain
                                   # (more: a warning; an error with dem run --strict)
+    sphere_orientation = true     # integrate single spheres' orientation (false: kept as
+                                  # placed; it enters no force, clumps always turn)
 
     [[materials]]
     name = "pellet"
@@ -60,7 +62,7 @@ class SceneError(ValueError):
 
 _TOP = {"simulation", "options", "materials", "interactions", "templates", "domain", "walls", "particles"}
 _SIM = {"duration": True, "output_interval": False, "dt": False, "gravity": False, "seed": False, "worlds": False,
-        "max_removed_fraction": False}
+        "max_removed_fraction": False, "sphere_orientation": False}
 _OPTIONS = {"force_dt", "integrator", "clip_attractive", "coulomb_spring_only", "rolling_cap_total", "eta_r", "f_r",
             "kr_factor", "skin", "cell_size"}
 _MATERIAL = {"name": True, "density": True, "shear_modulus": True, "poisson": True, "rigid": False}
@@ -137,6 +139,9 @@ class Scene:
         if self.worlds < 1:
             raise SceneError(f"simulation.worlds = {self.worlds} is not allowed; it must be >= 1")
         self.gravity = tuple(_wrap("simulation.gravity", _vec3, sim.get("gravity", [0.0, 0.0, -9.81])))
+        self.sphere_orientation = sim.get("sphere_orientation", True)
+        if not isinstance(self.sphere_orientation, bool):
+            raise SceneError(f"simulation.sphere_orientation must be true or false, got {_shown(self.sphere_orientation)}")
         self.max_removed_fraction = None
         if "max_removed_fraction" in sim:
             v = _number("simulation.max_removed_fraction", sim["max_removed_fraction"])
@@ -180,7 +185,7 @@ class Scene:
 
     def builder(self) -> ModelBuilder:
         d = self.data
-        b = _wrap("simulation.gravity", ModelBuilder, gravity=self.gravity)
+        b = _wrap("simulation", ModelBuilder, gravity=self.gravity, sphere_orientation=self.sphere_orientation)
         for k, m in enumerate(d["materials"]):
             where = f"materials[{k}]"
             _check_keys(where, m, _MATERIAL)

@@ -5,7 +5,8 @@ engine's precision, quaternions (x, y, z, w) rotating a body's principal frame
 into the world)::
 
     /                       attrs: format="segcal-dem", version, precision, n_worlds,
-                                   n_bodies, n_spheres, gravity, dt, material_names
+                                   n_bodies, n_spheres, gravity, dt, material_names,
+                                   sphere_orientation (Model.sphere_orientation; absent: True)
     /model/                 static, written once
         body_mass (B,)  body_inertia (B,3)  body_world (B,)  body_template (B,) (-1: free sphere)
         body_sphere_start (B,)  body_sphere_count (B,)
@@ -87,6 +88,7 @@ class SnapshotWriter:
         a["gravity"] = np.asarray(m.gravity)
         a["dt"] = sim.dt
         a["material_names"] = [mat.name for mat in m.materials]
+        a["sphere_orientation"] = m.sphere_orientation
         g = self._f.create_group("model")
         for name in _STATIC:
             g.create_dataset(name, data=m.host[name])
@@ -235,6 +237,11 @@ def restore(sim, path, step: int | None = None):
         for key in ("sphere_radius", "body_mass"):
             if not np.array_equal(f["model"][key][()], m.host[key]):
                 raise ValueError(f"{path}: {key} differs from the model's: not the same scene")
+        orient = bool(f.attrs.get("sphere_orientation", True))
+        if orient != m.sphere_orientation:
+            raise ValueError(f"{path} was written with sphere_orientation = {orient}, the model has "
+                             f"{m.sphere_orientation}: the run would not continue the same way (build the model "
+                             f"with ModelBuilder(sphere_orientation={orient}))")
         g = _pick(f, path, step)
         if "restart" not in g:
             raise ValueError(f"{path}: snapshot {g.name} has no restart data (written with restart=False)")

@@ -338,7 +338,7 @@ class Solver:
         L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
                  [self._flags, state_in.removed, state_out.removed])
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen, self.pairs.x_ref,
-                 0.5 * self.pairs.skin]
+                 0.5 * self.pairs.skin, 1 if m.sphere_orientation else 0]
         verlet = self.options.integrator == "verlet"
         if not verlet:
             self._update_walls(control, 0)

@@ -77,6 +77,14 @@ def check_unit_vector(name: str, value) -> tuple[float, float, float]:
     return tuple(c / norm for c in v)
 
 
+def check_bool(name: str, value) -> bool:
+    """Return ``value`` if it is True or False (not 0, 1 or a string: a scene file must not
+    hide a typo)."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} = {value!r} is not allowed; use True or False")
+    return value
+
+
 def check_choice(name: str, value, allowed: Sequence[str]) -> str:
     """Return ``value`` if it is one of ``allowed``."""
     if value not in allowed:

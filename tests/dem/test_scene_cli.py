@@ -136,6 +136,19 @@ def test_unknown_key_in_simulation(tmp_path):
     assert msg.startswith("simulation:") and "unknown key 'steps'" in msg
 
 
+def test_sphere_orientation_key(device, tmp_path):
+    """simulation.sphere_orientation reaches the model (default true); a value that is not a
+    boolean is rejected by name."""
+    model, _ = load_scene(write_scene(tmp_path, base_scene())).build(device)
+    assert model.sphere_orientation is True
+    d = base_scene()
+    d["simulation"]["sphere_orientation"] = False
+    model, _ = load_scene(write_scene(tmp_path, d)).build(device)
+    assert model.sphere_orientation is False
+    d["simulation"]["sphere_orientation"] = 0
+    assert load_error(tmp_path, d) == "simulation.sphere_orientation must be true or false, got 0"
+
+
 # ---------------------------------------------------------------------------- wrong values
 def test_negative_restitution(tmp_path):
     d = base_scene()
