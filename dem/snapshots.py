@@ -6,7 +6,8 @@ into the world)::
 
     /                       attrs: format="segcal-dem", version, precision, n_worlds,
                                    n_bodies, n_spheres, gravity, dt, material_names,
-                                   sphere_orientation (Model.sphere_orientation; absent: True)
+                                   sphere_orientation (Model.sphere_orientation; a restore
+                                   into a model built otherwise is refused)
     /model/                 static, written once
         body_mass (B,)  body_inertia (B,3)  body_world (B,)  body_template (B,) (-1: free sphere)
         body_sphere_start (B,)  body_sphere_count (B,)
@@ -237,7 +238,9 @@ def restore(sim, path, step: int | None = None):
         for key in ("sphere_radius", "body_mass"):
             if not np.array_equal(f["model"][key][()], m.host[key]):
                 raise ValueError(f"{path}: {key} differs from the model's: not the same scene")
-        orient = bool(f.attrs.get("sphere_orientation", True))
+        # a file that predates the option (no attribute) integrated every orientation; a run that
+        # continues it without orientations differs from it in the single spheres' q only
+        orient = bool(f.attrs.get("sphere_orientation", m.sphere_orientation))
         if orient != m.sphere_orientation:
             raise ValueError(f"{path} was written with sphere_orientation = {orient}, the model has "
                              f"{m.sphere_orientation}: the run would not continue the same way (build the model "

@@ -8,6 +8,7 @@ as before. The scene: polydisperse spheres and sinter clumps with sliding and ro
 friction settling in an open box, so that the spheres spin.
 """
 
+import h5py
 import numpy as np
 import pytest
 
@@ -120,6 +121,15 @@ def test_option_survives_a_restart(device, tmp_path):
     model, state, _, _ = _scene(device, True)
     with pytest.raises(ValueError, match="sphere_orientation = False, the model has True"):
         restore(Simulation(model, state, SolverOptions(dt=1e-5)), path, 400)
+    # a file without the attribute (written before the option) restores into either model
+    with h5py.File(path, "a") as f:
+        assert f.attrs["sphere_orientation"] == False  # noqa: E712 (a numpy bool)
+        del f.attrs["sphere_orientation"]
+    for orient in (True, False):
+        model, state, _, _ = _scene(device, orient)
+        sim3 = Simulation(model, state, SolverOptions(dt=1e-5))
+        restore(sim3, path, 400)
+        assert sim3.state.step == 400
 
 
 @pytest.mark.parametrize("value", [0, 1, "false", None])
