@@ -130,7 +130,10 @@ def build_batch(rig: Rig, params_list, cfg: RigConfig, device="cpu") -> Batch:
     if not params_list:
         raise ConfigError("params_list is empty: a batch needs at least one parameter set")
     t0 = time.perf_counter()
-    b = ModelBuilder(gravity=(0.0, 0.0, -GRAVITY))
+    # no KPI reads a single sphere's orientation (positions, masses, screenshots of spheres): it is
+    # not integrated (bench/NOTES_cpu.md, session 21: every rig's KPIs and snapshots the same to the
+    # bit, q of the single spheres aside); clumps turn as always
+    b = ModelBuilder(gravity=(0.0, 0.0, -GRAVITY), sphere_orientation=False)
     ids = add_materials(b, cfg.materials)
     world_cfgs = [_world_config(rig, cfg, p) for p in params_list]
     used = sorted({m for p in params_list for m in p.materials_used})
