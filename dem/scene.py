@@ -185,7 +185,7 @@ class Scene:
 
     def builder(self) -> ModelBuilder:
         d = self.data
-        b = _wrap("simulation", ModelBuilder, gravity=self.gravity, sphere_orientation=self.sphere_orientation)
+        b = _wrap("simulation.gravity", ModelBuilder, gravity=self.gravity, sphere_orientation=self.sphere_orientation)
         for k, m in enumerate(d["materials"]):
             where = f"materials[{k}]"
             _check_keys(where, m, _MATERIAL)
