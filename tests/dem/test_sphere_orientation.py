@@ -91,14 +91,19 @@ def test_off_keeps_sphere_orientations_and_changes_nothing_else(device):
 
 def test_off_with_velocity_verlet_agrees_to_round_off(device):
     """Velocity Verlet's second half kick turns L through the body's orientation: off, the built
-    one, on the integrated one; the trajectories agree to round-off, q of the spheres stays."""
+    one, on the integrated one; the trajectories agree to round-off (300 steps with contacts:
+    within 1000 machine epsilons of each array's largest value on the CPU), q of the spheres
+    stays."""
     opts = SolverOptions(dt=1e-5, integrator="verlet")
     on, _, spheres, _ = _run(device, True, 300, opts)
     off, _, _, _ = _run(device, False, 300, opts)
     a, b = _arrays(on), _arrays(off)
     assert np.array_equal(b["q"][spheres], np.tile(IDENTITY, (N_SPHERES, 1)))
     for key in ("x", "v", "L"):
-        np.testing.assert_allclose(b[key], a[key], rtol=1e-6, atol=1e-9, err_msg=key)
+        tol = 1000 * np.finfo(a[key].dtype).eps
+        if device != "cpu":  # atomic sums in another order from run to run, as test_snapshots allows
+            tol = max(tol, 1e-9)
+        assert np.abs(b[key] - a[key]).max() <= tol * np.abs(a[key]).max(), key
 
 
 def test_option_survives_a_restart(device, tmp_path):
