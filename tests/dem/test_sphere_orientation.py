@@ -19,6 +19,7 @@ from dem.placement import random_in_box
 from dem.simulation import Simulation
 from dem.snapshots import SnapshotWriter, restore
 from dem.solver import SolverOptions
+from repeat_tolerance import GPU_REPEAT_RTOL, assert_repeat_close
 
 HALF = 0.02
 N_SPHERES, N_CLUMPS = 250, 30
@@ -59,8 +60,10 @@ def _assert_same(device, a, b, keys):
     for key in keys:
         if device == "cpu":
             assert a[key].shape == b[key].shape and np.array_equal(a[key], b[key]), key
-        else:
-            np.testing.assert_allclose(a[key], b[key], rtol=1e-9, atol=1e-12, err_msg=key)
+        elif a[key].dtype.kind in "iub":
+            assert np.array_equal(a[key], b[key]), key
+        else:  # atomic sums in another order from run to run (see repeat_tolerance)
+            assert_repeat_close(a[key], b[key], 1.0, key)
 
 
 def _run(device, sphere_orientation, steps, opts=None):
@@ -101,8 +104,8 @@ def test_off_with_velocity_verlet_agrees_to_round_off(device):
     assert np.array_equal(b["q"][spheres], np.tile(IDENTITY, (N_SPHERES, 1)))
     for key in ("x", "v", "L"):
         tol = 1000 * np.finfo(a[key].dtype).eps
-        if device != "cpu":  # atomic sums in another order from run to run, as test_snapshots allows
-            tol = max(tol, 1e-9)
+        if device != "cpu":  # atomic sums in another order from run to run (see repeat_tolerance)
+            tol = max(tol, GPU_REPEAT_RTOL)
         assert np.abs(b[key] - a[key]).max() <= tol * np.abs(a[key]).max(), key
 
 
