@@ -20,7 +20,9 @@ Methods (``method=``):
 ``"texture"``
     For photos without plate or screen (a painted wall, a grey board, a gradient of
     light, labels or tools on the wall): the material is the textured region that rests
-    on the ROI's bottom rows; texture and colour together, see :mod:`imaging.texture`.
+    on the ROI's bottom rows; texture and colour together, see :mod:`imaging.texture`
+    (a bed too smooth for the texture threshold, such as sinter, is found as what a
+    background grown by colour from the ROI's top rows leaves on the floor).
     The recommended method when no plate exists.
 ``"grabcut"``
     OpenCV's GrabCut for a cluttered background when no plate exists, seeded by the

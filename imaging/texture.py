@@ -29,6 +29,12 @@ light, vignetting) or not (labels, tape, tools). Two cues are used together:
    colour mostly cannot be told from the background's (white pellets on a white wall)
    only the blend rule is applied, and texture decides the rest.
 
+A bed whose floor rows are too smooth for the texture threshold (dark sinter of one
+colour: texture 0.010-0.015 against a wall's 0.004) is found by colour instead
+(:func:`material_by_colour`): the background is grown from the ROI's top rows over the
+pixels of its local colour, the material is what it leaves on the floor, and that must be
+textured (more than the background) and the background mostly one smooth surface.
+
 Holes enclosed by the material are filled: the scene cannot be seen through a bed, and
 dark gaps between particles are a matter for :func:`imaging.segment.segment_mixture`.
 """
@@ -75,6 +81,31 @@ BLEND_TOLERANCE = 0.05
 #: Smallest colour distance of the background and the material inside the band for that
 #: decision; where they are closer, the tolerance rule (or texture) decides.
 MIN_EDGE_CONTRAST = 0.05
+#: :func:`material_by_colour` (a floor too smooth for the texture threshold, such as a bed
+#: of sinter): a pixel joins the background grown from the ROI's top rows when its log-RGB
+#: colour is within this distance of the background around it (sinter against a grey board
+#: about 1.0, against the darkest corner of the generated gradient wall, of the sinter's
+#: luma, 0.26).
+GROWN_BACKGROUND_TOLERANCE = 0.12
+#: Gaussian window (sigma, a fraction of the ROI's shorter side: 8 px on 400 rows) of the
+#: local background colour the grown background follows; relative, so that a gradient of
+#: light is followed in the same number of growth steps at any resolution.
+GROWN_BACKGROUND_WINDOW = 0.02
+#: Gaussian sigma (px) of the smoothing before the colours are compared (noise, JPEG, gaps).
+GROWN_COLOUR_SMOOTH_PX = 1.5
+#: Erosion (px) of the grown background before its colour is averaged: blended edge pixels
+#: (a label's print) do not shift the local background colour.
+GROWN_CORE_PX = 2
+#: Most growth steps of the background.
+GROWN_STEPS = 12
+#: Depth (px) of the outline band decided by the blend rule (:func:`boundary_by_colour`).
+GROWN_BAND_PX = 5.0
+#: A bed found by colour must be this many times as textured (median) as the background.
+MIN_BED_TEXTURE_RATIO = 1.5
+#: Largest share of the ROI outside the bed that is neither grown background nor bed:
+#: regions of other colours (labels, tape, tools) not reached from the top rows. Generated
+#: smooth walls with up to three such objects give 0.04-0.08, clutter 0.10-0.36.
+MAX_OTHER_COLOUR_SHARE = 0.09
 
 
 def texture_energy(image, *, sigma=TEXTURE_SIGMA_PX):
@@ -224,7 +255,8 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
     Raises
     ------
     NoMaterialError
-        If the floor rows are not textured (an empty rig, a plain frame).
+        If the floor rows are not textured and :func:`material_by_colour` finds no bed
+        either (an empty rig, a plain frame).
 
     Examples
     --------
@@ -236,7 +268,10 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
     True
     """
     rgb = as_float(image)
-    energy, floor, smooth = floor_texture(rgb, sigma=sigma)
+    try:
+        energy, floor, smooth = floor_texture(rgb, sigma=sigma)
+    except NoMaterialError as untextured:
+        return material_by_colour(rgb, untextured=untextured, sigma=sigma)
     seed_rows = _seed_rows(rgb.shape[0])
     threshold = float(np.sqrt(floor * max(smooth, 0.25 * MIN_TEXTURE)))
     coarse = _floor_connected(energy > threshold, seed_rows)
@@ -273,6 +308,126 @@ def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):
         material &= ~cut
     material = morphology.remove_small_objects(material, max_size=int(4 * sigma * sigma), connectivity=2)
     return _floor_connected(material, seed_rows)
+
+
+def _local_colour(values, mask, sigma):
+    """Gaussian-weighted mean of ``values`` over ``mask``, extended to the pixels far from it by the
+    nearest pixel where it is defined; computed on a grid of about a quarter of ``sigma`` (it is
+    smooth on that scale) and brought back by bilinear interpolation."""
+    height, width = mask.shape
+    step = max(1, int(sigma // 4))
+    size = (max(1, width // step), max(1, height // step))
+    weight = cv2.resize(mask.astype(np.float32), size, interpolation=cv2.INTER_AREA)
+    total = cv2.resize(values * mask[..., None], size, interpolation=cv2.INTER_AREA)
+    weight = cv2.GaussianBlur(weight, (0, 0), sigma / step)
+    mean = cv2.GaussianBlur(total, (0, 0), sigma / step) / np.maximum(weight, 1e-6)[..., None]
+    _, (ii, jj) = ndimage.distance_transform_edt(weight <= 0.05, return_indices=True)
+    return cv2.resize(mean[ii, jj], (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+def _top_connected(mask, seed_rows):
+    lab, _ = ndimage.label(mask, structure=np.ones((3, 3)))
+    top = np.unique(lab[:seed_rows])
+    return np.isin(lab, top[top > 0])
+
+
+def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolerance=GROWN_BACKGROUND_TOLERANCE):
+    """Material mask of a photo whose bed is too smooth for the texture threshold (sinter).
+
+    The background is grown from the ROI's top rows (which must show background): a pixel
+    joins it when its colour (log RGB, after a blur of :data:`GROWN_COLOUR_SMOOTH_PX`) is
+    within ``tolerance`` of the local background colour (Gaussian mean over the grown
+    background, eroded by :data:`GROWN_CORE_PX`, window :data:`GROWN_BACKGROUND_WINDOW`;
+    beyond its reach the nearest such mean), and it is connected to the top rows; the
+    growth is repeated until it stops (at most :data:`GROWN_STEPS` times), so a gradient of
+    light or vignetting is followed. The material is what is not background and reaches
+    the floor rows, holes filled; its outline band (:data:`GROWN_BAND_PX`) is then decided
+    by :func:`boundary_by_colour` against the local background colour, so the boundary lies
+    mid-edge. Log colours compare hue and brightness relative to the light: neutral sinter
+    against a blue-grey wall of its own luma is 0.26 away, against a grey board about 1.
+
+    Texture and colour together: the bed found must be textured (median texture at least
+    :data:`MIN_BED_TEXTURE_RATIO` times the background's; a smooth strip of another colour on
+    the floor is not a bed), and the background must be mostly one smooth surface (at most
+    :data:`MAX_OTHER_COLOUR_SHARE` of the ROI outside the bed in regions of other colours:
+    clutter is refused rather than measured).
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB photo of the region of interest, background on its top rows, the material
+        standing on its bottom rows.
+    untextured : NoMaterialError, optional
+        The texture measure's refusal, repeated in this function's own.
+    sigma : float
+        Texture window sigma, px (see :func:`texture_energy`).
+    tolerance : float
+        Log-RGB distance below which a pixel is background.
+
+    Returns
+    -------
+    ndarray of bool, shape (H, W)
+        True for material.
+
+    Raises
+    ------
+    NoMaterialError
+        If no bed is found, it is not textured, or the background is not one smooth surface.
+    ValueError
+        If ``tolerance`` is not positive.
+
+    Examples
+    --------
+    >>> from imaging.synthetic import photo_like, slope_image
+    >>> sample = slope_image(angle_deg=33.0, material="sinter", seed=4)
+    >>> photo = photo_like(sample, background="board", jpeg_quality=75, gaps=True, seed=5)
+    >>> mask = material_by_colour(photo.image)
+    >>> bool((mask != (sample.labels > 0)).mean() < 0.01)
+    True
+    """
+    if not tolerance > 0:
+        raise ValueError(f"tolerance must be positive, got {tolerance!r}")
+    rgb = as_float(image)
+    height, width = rgb.shape[:2]
+    if height < 8 * sigma or width < 8 * sigma:
+        raise NoMaterialError(f"ROI of {width} x {height} px is too small for the colour measure (sigma {sigma} px)")
+    refused = "" if untextured is None else f"{untextured}; "
+    seed_rows = _seed_rows(height)
+    window = GROWN_BACKGROUND_WINDOW * min(height, width)
+    log_colour = np.log(np.maximum(cv2.GaussianBlur(rgb, (0, 0), GROWN_COLOUR_SMOOTH_PX), 1.0 / 255.0))
+    background = np.zeros((height, width), bool)
+    background[:seed_rows] = True
+    core_disc = _disc(GROWN_CORE_PX)
+    for step in range(GROWN_STEPS):
+        core = ndimage.binary_erosion(background, structure=core_disc)
+        local = _local_colour(log_colour, core if core.any() else background, window)
+        grown = _top_connected(np.linalg.norm(log_colour - local, axis=2) <= tolerance, seed_rows)
+        if np.array_equal(grown, background):
+            break
+        background = grown
+    log.debug("colour: background grown in %d steps over %.3f of the ROI", step + 1, background.mean())
+    material = _floor_connected(~background, seed_rows)
+    if not material.any():
+        raise NoMaterialError(f"{refused}by colour too: the background grown from the top rows covers the floor")
+    band, behind = boundary_by_colour(cv2.GaussianBlur(rgb, (0, 0), 1.0), np.exp(local).astype(np.float32),
+                                      material, depth_px=GROWN_BAND_PX)
+    material = _floor_connected(material & ~behind, seed_rows)
+    energy = texture_energy(rgb, sigma=sigma)
+    outside = ~material
+    if not material.any() or not outside.any():
+        raise NoMaterialError(f"{refused}by colour too: no bed with background above it on the floor of the ROI")
+    ratio = float(np.median(energy[material]) / max(float(np.median(energy[outside])), 1e-6))
+    other = float(np.mean(outside & ~background) / np.mean(outside))
+    log.debug("colour: bed texture %.2f x the background's, other colours %.3f", ratio, other)
+    if ratio < MIN_BED_TEXTURE_RATIO:
+        raise NoMaterialError(
+            f"{refused}by colour: the region on the floor is not textured like a bed of particles "
+            f"(texture {ratio:.2f} x the background's, need {MIN_BED_TEXTURE_RATIO:g})")
+    if other > MAX_OTHER_COLOUR_SHARE:
+        raise NoMaterialError(
+            f"{refused}by colour: the background is not one smooth surface ({other:.0%} of it in other colours, "
+            f"allowed {MAX_OTHER_COLOUR_SHARE:.0%}); {NO_TEXTURE_ADVICE}")
+    return material
 
 
 def boundary_by_colour(smooth, background, material, *, depth_px, min_contrast=MIN_EDGE_CONTRAST):

@@ -66,11 +66,11 @@ def test_pellet_ledge_with_a_label_above_the_crest_is_ok_within_1_degree():
     assert result.status == "ok", result.reasons
 
 
-def test_sinter_bed_on_a_smooth_board_is_refused_with_advice_and_measured_with_a_plate():
+def test_sinter_bed_on_a_smooth_board_is_measured_by_colour_and_with_a_plate():
     sample = slope_image(angle_deg=33.0, material="sinter", seed=4)
     photo = photo_like(sample, background="board", objects=("crest", "toe"), jpeg_quality=75, gaps=True, seed=5)
-    with pytest.raises(NoMaterialError, match="background plate"):
-        measure_aor(photo.image)
+    result = measure_aor(photo.image)  # too smooth for the texture threshold: found by colour
+    assert abs(result.aor_deg - 33.0) < 1.0 and result.status == "ok"
     result = measure_aor(photo.image, plate=photo.plate)
     assert abs(result.aor_deg - 33.0) < 1.0 and result.status == "ok"
 
