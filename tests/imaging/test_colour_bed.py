@@ -79,3 +79,19 @@ def test_a_tolerance_that_is_not_positive_is_refused(tolerance):
     _, photo = _sinter_ledge("board")
     with pytest.raises(ValueError, match=f"tolerance must be positive, got {tolerance}"):
         material_by_colour(photo.image, tolerance=tolerance)
+
+
+def test_a_24_megapixel_sinter_photo_is_measured_within_1_degree_in_under_10_seconds():
+    # the background window is relative to the ROI: with a fixed 8 px window the growth did not
+    # reach under the label in the top corner at the 1 MP working size and the row was suspect
+    import time
+
+    import cv2
+
+    sample, photo = _sinter_ledge("board")
+    big = cv2.resize(photo.image, (6000, 4000), interpolation=cv2.INTER_LINEAR)
+    start = time.perf_counter()
+    result = measure_aor(big)
+    assert time.perf_counter() - start < 10.0
+    assert result.status == "ok", result.reasons
+    assert abs(result.aor_deg - sample.truth["aor_deg"]) < 1.0
