@@ -104,7 +104,8 @@ GROWN_BAND_PX = 5.0
 MIN_BED_TEXTURE_RATIO = 1.5
 #: Largest share of the ROI outside the bed that is neither grown background nor bed:
 #: regions of other colours (labels, tape, tools) not reached from the top rows. Generated
-#: smooth walls with up to three such objects give 0.04-0.08, clutter 0.10-0.36.
+#: smooth walls with up to three such objects give 0.04-0.08, clutter 0.087-0.39 (a thin
+#: margin: the one generated clutter photo found below it is `suspect` by the edge gates).
 MAX_OTHER_COLOUR_SHARE = 0.09
 
 
@@ -409,8 +410,8 @@ def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolera
     material = _floor_connected(~background, seed_rows)
     if not material.any():
         raise NoMaterialError(f"{refused}by colour too: the background grown from the top rows covers the floor")
-    band, behind = boundary_by_colour(cv2.GaussianBlur(rgb, (0, 0), 1.0), np.exp(local).astype(np.float32),
-                                      material, depth_px=GROWN_BAND_PX)
+    _, behind = boundary_by_colour(cv2.GaussianBlur(rgb, (0, 0), 1.0), np.exp(local).astype(np.float32),
+                                   material, depth_px=GROWN_BAND_PX)
     material = _floor_connected(material & ~behind, seed_rows)
     energy = texture_energy(rgb, sigma=sigma)
     outside = ~material
