@@ -207,8 +207,19 @@ def is_plate_name(path):
     return Path(path).stem.lower().startswith("plate")
 
 
+def _installed_version() -> str:
+    """segcal's installed version, or "unknown" when run from a source tree that was not
+    installed (click's own lookup raises there)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("segcal")
+    except PackageNotFoundError:
+        return "unknown"
+
+
 @click.group()
-@click.version_option(package_name="segcal", message="%(version)s")
+@click.version_option(version=_installed_version(), message="%(version)s")
 def main():
     """segcal imaging: angle of repose and segregation index from photos or screenshots."""
 

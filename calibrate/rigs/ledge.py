@@ -47,7 +47,11 @@ class LedgeRig(Rig):
         pool = sample_pool(b, world, cfg, ids, cfg.material, mass, rng, park=(0.0, 0.0, z_in))
         gap = 0.002
         inlet = Inlet((0.0, 0.0), z_in, half_xy=(L / 2 - gap, W / 2 - gap), speed=1.0)
-        cam = Camera.fit_box((-L / 2, -W / 2, 0.0), (L / 2, W / 2, H), view=(0.0, 1.0, 0.0), up=(0.0, 0.0, 1.0),
+        # headroom above the box: a grain resting on the fill at the back wall stands up to its size above
+        # the rim (at coarse x3 the largest pellet is 48 mm, more than the image margin), and a
+        # screenshot that cuts it off is `suspect` (the top edge on the ROI's border)
+        top = H + cfg.materials.materials[cfg.material].sieve.scaled(cfg.coarse).d_max
+        cam = Camera.fit_box((-L / 2, -W / 2, 0.0), (L / 2, W / 2, top), view=(0.0, 1.0, 0.0), up=(0.0, 0.0, 1.0),
                              mm_per_px=default_mm_per_px(cfg, self.image_mm_per_px), margin=IMAGE_MARGIN)
         s_range = (-L / 2 + g.roi_margin, L / 2 - g.roi_margin)
         info = dict(box_volume=L * W * H, poured_mass_target=mass, particles=len(pool.ids), door_lift_time=t_lift)

@@ -201,3 +201,10 @@ def test_a_previous_run_is_refused_and_overwrite_replaces_it(ledge_folder, tmp_p
     over = CliRunner().invoke(main, ["aor", str(ledge_folder), "--out", str(out), "--overwrite"])
     assert over.exit_code == 0, over.output
     assert not stale.exists() and (out / "aor.csv").exists() and (out / "summary.json").exists()
+
+
+def test_version_is_the_installed_one():
+    from importlib.metadata import version
+
+    r = CliRunner().invoke(main, ["--version"])
+    assert r.exit_code == 0 and r.output.strip() == version("segcal")
