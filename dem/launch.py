@@ -128,11 +128,8 @@ class LaunchCache:
         # exclusive scans by the engine's own kernels (CUDA: Warp's array_scan takes temporary
         # storage per call, an allocation that a graph's conditional body cannot hold); on the
         # CPU Warp's scan is recorded into the graph as it is
+        self._chunk_sums = None
         self.own_scan = self.device.is_cuda
-        # the chunk sums of every scan (at most SCAN_CHUNKS of them, whatever the length), allocated
-        # here: an array allocated lazily inside a capture (a graph's first launch after a restored
-        # snapshot, before any eager rebuild) fails the capture and leaves a dangling pointer
-        self._chunk_sums = wp.zeros(SCAN_CHUNKS, dtype=wp.int32, device=self.device)
         self._capturing = False
         self._views: dict = {}  # host views of condition flags (CPU)
         self._heads: dict = {}  # first-element views of condition records (CUDA)
@@ -162,6 +159,18 @@ class LaunchCache:
         the old ones: a graph holds the arrays it was captured with)."""
         self._cmds.clear()
         self.graphs.clear()
+
+    @property
+    def own_scan(self) -> bool:
+        """Whether :meth:`scan` uses the engine's own kernels (the default on CUDA)."""
+        return self._chunk_sums is not None
+
+    @own_scan.setter
+    def own_scan(self, on: bool):
+        # the chunk sums of every scan (at most SCAN_CHUNKS of them, whatever the length), allocated
+        # here: an array allocated lazily inside a capture (a graph's first launch after a restored
+        # snapshot, before any eager rebuild) fails the capture and leaves a dangling pointer
+        self._chunk_sums = wp.zeros(SCAN_CHUNKS, dtype=wp.int32, device=self.device) if on else None
 
     def scan(self, a, out):
         """Exclusive scan of the int32 array ``a`` into ``out`` (same length), capturable on
