@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -58,6 +58,14 @@ if [ "$what" = tests ] || [ "$what" = all ] || [ "$what" = late ]; then
     > "$OUT/gpu_tests_cuda.log" 2>&1
   wait
   tail -n 14 "$OUT/gpu_tests_cpu.log" "$OUT/gpu_tests_cuda.log"
+fi
+# profile: per-kernel tables (eager, each launch synchronised) of the loose 1e6 box and of a filled
+# 64-world paper-scale ledge (captured to 1.0 simulated s, then one host wake's steps profiled)
+if [ "$what" = profile ]; then
+  {
+    timeout ${TP:-90} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPSP:-1500} --profile
+    timeout ${TR:-240} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch ${RIG_BATCH:-64} --profile-after ${AFTER:-1.0}
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_profile.log"
 fi
 # env: the machine's Python packages, and the screenshot-measuring rig tests with their files kept in $OUT/pt
 if [ "$what" = env ]; then

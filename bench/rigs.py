@@ -1,7 +1,7 @@
 """Scenes of the paper (design/benchmarks.md): wall seconds per simulated second of each
 rig, at paper scale (coarse 1) by default, on one device, alone or as batches.
 
-    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE] [--profile]
+    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE] [--profile | --profile-after T]
 
 Runs every rig through all its stages as batches of K worlds (K parameter sets: the
 rig's default point with seeds 1..K; ``--cap`` limits every stage cap to S simulated
@@ -41,6 +41,36 @@ def capped(cfg, cap):
         st, pour_cap=min(st.pour_cap, cap), settle_cap=min(st.settle_cap, cap), drain_cap=min(st.drain_cap, cap)))
 
 
+class ProfileDone(Exception):
+    """Raised by :class:`ProfileWindow` after its table: the run stops there."""
+
+
+class ProfileWindow:
+    """A drive() progress callback: at the first host wake after ``after`` simulated seconds
+    the steps turn eager under a :class:`StageTimer`; at the next wake the timer's table is
+    printed and the run stopped (:class:`ProfileDone`)."""
+
+    def __init__(self, sim, after: float, what: str):
+        self.sim, self.after, self.what = sim, after, what
+        self.timer = None
+
+    def __call__(self, driver):
+        sim = self.sim
+        if self.timer is None:
+            if sim.state.time >= self.after:
+                sim.solver.policy = StepPolicy(sim.model.device, graph_steps=0)
+                self.timer = StageTimer(sim.model.device).__enter__()
+                self.step0, self.t0 = sim.state.step, time.perf_counter()
+            return
+        wp.synchronize_device(sim.model.device)
+        wall, steps = time.perf_counter() - self.t0, sim.state.step - self.step0
+        self.timer.__exit__(None, None, None)
+        print(f"stage times of {self.what} from t = {sim.state.time:.3f} s back {steps} steps "
+              f"({sim.model.n_bodies} bodies, {int(sim.state.active().sum())} in the run):\n"
+              f"{self.timer.report(wall, steps)}", flush=True)
+        raise ProfileDone
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -53,6 +83,9 @@ def main():
     ap.add_argument("--material", default=None, help="material of the single-material rigs (default: the rig's)")
     ap.add_argument("--profile", action="store_true",
                     help="step eagerly and time every kernel and stage (bench/stage_timer.py), a table per rig and K")
+    ap.add_argument("--profile-after", type=float, default=None, metavar="T",
+                    help="run captured to T simulated seconds (a filled bed), then profile the driver's next "
+                         "advance as --profile does, print its table and stop")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING)
@@ -71,6 +104,13 @@ def main():
             if a.profile:  # the timer wraps Python launches: eager steps
                 batch.sim.solver.policy = StepPolicy(a.device, graph_steps=0)
                 timer = StageTimer(batch.sim.model.device)
+            if a.profile_after is not None:
+                window = ProfileWindow(batch.sim, a.profile_after, f"rig {name}, {k} worlds")
+                try:
+                    drive(batch, progress=window)
+                except ProfileDone:
+                    continue
+                raise SystemExit(f"the run ended before {a.profile_after} simulated s: nothing profiled")
             with timer:
                 res = drive(batch)
                 wp.synchronize()
