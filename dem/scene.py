@@ -139,9 +139,7 @@ class Scene:
         if self.worlds < 1:
             raise SceneError(f"simulation.worlds = {self.worlds} is not allowed; it must be >= 1")
         self.gravity = tuple(_wrap("simulation.gravity", _vec3, sim.get("gravity", [0.0, 0.0, -9.81])))
-        self.sphere_orientation = sim.get("sphere_orientation", True)
-        if not isinstance(self.sphere_orientation, bool):
-            raise SceneError(f"simulation.sphere_orientation must be true or false, got {_shown(self.sphere_orientation)}")
+        self.sphere_orientation = _boolean("simulation.sphere_orientation", sim.get("sphere_orientation", True))
         self.max_removed_fraction = None
         if "max_removed_fraction" in sim:
             v = _number("simulation.max_removed_fraction", sim["max_removed_fraction"])
@@ -160,8 +158,8 @@ class Scene:
             if key in opts:
                 _number(f"options.{key}", opts[key])
         for key in ("force_dt", "clip_attractive", "coulomb_spring_only", "rolling_cap_total"):
-            if key in opts and not isinstance(opts[key], bool):
-                raise SceneError(f"options.{key} must be true or false, got {_shown(opts[key])}")
+            if key in opts:
+                _boolean(f"options.{key}", opts[key])
         if "dt" in sim:
             _number("simulation.dt", sim["dt"])
         if "dt" in sim:
@@ -331,6 +329,13 @@ def _number(where: str, v) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         raise SceneError(f"{where} must be a number, got {_shown(v)}")
     return float(v)
+
+
+def _boolean(where: str, v) -> bool:
+    """``v`` if it is true or false, or a SceneError naming ``where`` (not 0, 1 or a string)."""
+    if not isinstance(v, bool):
+        raise SceneError(f"{where} must be true or false, got {_shown(v)}")
+    return v
 
 
 def _integer(where: str, v) -> int:
