@@ -151,7 +151,7 @@ def _seed_rows(height):
     return max(3, height // 25)
 
 
-def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
+def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX, energy=None):
     """Texture of an image, of its floor rows and of its smooth part; raise if the floor is not textured.
 
     The floor is the middle half of the bottom rows (1/25 of the height, at least 3); the
@@ -162,6 +162,9 @@ def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
     energy : ndarray of float32
         :func:`texture_energy` of the image.
     floor, smooth : float
+
+    ``energy``, when given, is the image's :func:`texture_energy` at ``sigma`` (computed by the
+    caller, who needs it too).
 
     Raises
     ------
@@ -182,7 +185,8 @@ def floor_texture(image, *, sigma=TEXTURE_SIGMA_PX):
     height, width = rgb.shape[:2]
     if height < 8 * sigma or width < 8 * sigma:
         raise NoMaterialError(f"ROI of {width} x {height} px is too small for the texture measure (sigma {sigma} px)")
-    energy = texture_energy(rgb, sigma=sigma)
+    if energy is None:
+        energy = texture_energy(rgb, sigma=sigma)
     rows = _seed_rows(height)
     floor = float(np.median(energy[-rows:, width // 4 : width - width // 4]))
     smooth = float(np.percentile(energy, 5))
@@ -269,10 +273,11 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
     True
     """
     rgb = as_float(image)
+    energy = texture_energy(rgb, sigma=sigma)  # once, for the texture route and the colour route alike
     try:
-        energy, floor, smooth = floor_texture(rgb, sigma=sigma)
+        energy, floor, smooth = floor_texture(rgb, sigma=sigma, energy=energy)
     except NoMaterialError as untextured:
-        return material_by_colour(rgb, untextured=untextured, sigma=sigma)
+        return material_by_colour(rgb, untextured=untextured, sigma=sigma, energy=energy)
     seed_rows = _seed_rows(rgb.shape[0])
     threshold = float(np.sqrt(floor * max(smooth, 0.25 * MIN_TEXTURE)))
     coarse = _floor_connected(energy > threshold, seed_rows)
@@ -332,7 +337,8 @@ def _top_connected(mask, seed_rows):
     return np.isin(lab, top[top > 0])
 
 
-def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolerance=GROWN_BACKGROUND_TOLERANCE):
+def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolerance=GROWN_BACKGROUND_TOLERANCE,
+                       energy=None):
     """Material mask of a photo whose bed is too smooth for the texture threshold (sinter).
 
     The background is grown from the ROI's top rows (which must show background): a pixel
@@ -364,6 +370,8 @@ def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolera
         Texture window sigma, px (see :func:`texture_energy`).
     tolerance : float
         Log-RGB distance below which a pixel is background.
+    energy : ndarray, optional
+        The image's :func:`texture_energy` at ``sigma``, if the caller has it.
 
     Returns
     -------
@@ -413,7 +421,8 @@ def material_by_colour(image, *, untextured=None, sigma=TEXTURE_SIGMA_PX, tolera
     _, behind = boundary_by_colour(cv2.GaussianBlur(rgb, (0, 0), 1.0), np.exp(local).astype(np.float32),
                                    material, depth_px=GROWN_BAND_PX)
     material = _floor_connected(material & ~behind, seed_rows)
-    energy = texture_energy(rgb, sigma=sigma)
+    if energy is None:
+        energy = texture_energy(rgb, sigma=sigma)
     outside = ~material
     if not material.any() or not outside.any():
         raise NoMaterialError(f"{refused}by colour too: no bed with background above it on the floor of the ROI")
