@@ -204,7 +204,13 @@ def test_a_previous_run_is_refused_and_overwrite_replaces_it(ledge_folder, tmp_p
 
 
 def test_version_is_the_installed_one():
-    from importlib.metadata import version
+    """The installed version; "unknown" from a source tree that was not installed (the GPU
+    machine runs the suite so)."""
+    from importlib.metadata import PackageNotFoundError, version
 
+    try:
+        expected = version("segcal")
+    except PackageNotFoundError:
+        expected = "unknown"
     r = CliRunner().invoke(main, ["--version"])
-    assert r.exit_code == 0 and r.output.strip() == version("segcal")
+    assert r.exit_code == 0 and r.output.strip() == expected
