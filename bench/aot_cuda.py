@@ -87,12 +87,16 @@ def main() -> None:
         importlib.import_module(info.name)
     from warp._src.context import user_modules
 
+    from dem.launch import SCAN_CHUNKS
+
     block_dims = [int(v) for v in args.block_dims.split(",")]
+    # the scan's tile kernel runs as one block of SCAN_CHUNKS threads: its module is loaded at that size too
+    tiles = {"dem.launch": [SCAN_CHUNKS]}
     for module in list(user_modules.values()):
         if not module.kernels:
             continue
         default = module.options["block_dim"]
-        for block_dim in block_dims:
+        for block_dim in block_dims + [b for b in tiles.get(module.name, []) if b not in block_dims]:
             module.options["block_dim"] = block_dim  # Warp compiles one variant per block size
             for use_ptx in (False, True):
                 t0 = time.perf_counter()

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -66,6 +66,23 @@ if [ "$what" = profile ]; then
     timeout ${TP:-90} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPSP:-1500} --profile
     timeout ${TR:-240} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch ${RIG_BATCH:-64} --profile-after ${AFTER:-1.0}
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_profile.log"
+fi
+# ab: a kernel change measured in one call: the 1e6 box by slot and by owner (PAIR_THREADS), float32,
+# the one-sphere floor, 512 worlds, the paper-scale ledge (1 world to the end, 64 worlds profiled
+# after AFTER simulated s), then the cuda-parametrised tests
+if [ "$what" = ab ]; then
+  {
+    for t in slot owner; do
+      timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000} --pair-threads $t
+    done
+    SEGCAL_DEM_PRECISION=float32 timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000}
+    timeout ${TS:-30} python3 bench/settle_box.py --device cuda:0 --n 1 --steps 20000
+    timeout ${TW:-60} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds 512 --steps ${STEPSW:-2000} --vary-friction
+    timeout ${TR:-90} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch 1
+    timeout ${TP:-150} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch ${RIG_BATCH:-64} --profile-after ${AFTER:-1.0}
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_ab.log"
+  timeout ${TT:-200} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
+  tail -n 12 "$OUT/gpu_tests_cuda.log"
 fi
 # env: the machine's Python packages, and the screenshot-measuring rig tests with their files kept in $OUT/pt
 if [ "$what" = env ]; then

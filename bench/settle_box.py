@@ -27,6 +27,7 @@ from stage_timer import StageTimer
 
 from dem.builder import ModelBuilder
 from dem.diagnostics import contact_counts, kinetic_energy
+from dem.launch import PAIR_THREADS
 from dem.materials import Interaction, Material
 from dem.precision import PRECISION
 from dem.simulation import Simulation
@@ -93,6 +94,8 @@ def main():
                     help="integrate single spheres' orientations (ModelBuilder.sphere_orientation; default on)")
     ap.add_argument("--eager", action="store_true", help="eager stepping (SolverOptions.graph_steps=0)")
     ap.add_argument("--graph-steps", type=int, default=None, help="steps per captured graph launch (default: all)")
+    ap.add_argument("--pair-threads", choices=PAIR_THREADS, default=None,
+                    help="pair-force threads by owner sphere or by list slot (default: the device's)")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
     wp.config.quiet = True
@@ -104,7 +107,8 @@ def main():
     model, state = build(args.n, args.worlds, args.device, frictions=frictions, clumps=args.clumps,
                          sphere_orientation=args.sphere_orientation == "on")
     graph_steps = 0 if args.eager or args.profile else args.graph_steps  # the timer wraps Python launches
-    sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim, graph_steps=graph_steps))
+    sim = Simulation(model, state, SolverOptions(dt=2e-5, block_dim=args.block_dim, graph_steps=graph_steps,
+                                                    pair_threads=args.pair_threads))
     launch = "graph" if sim.solver.policy.captured else "eager"
     sim.advance(args.warmup)
     wp.synchronize_device(model.device)
@@ -126,7 +130,7 @@ def main():
         f"worlds={args.worlds} steps={args.steps} psps={psps:.3g} contacts_pp={2.0 * pairs / (args.n * args.worlds):.3f} "
         f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim} "
         f"launch={launch}{'' if graph_steps is None else f' graph_steps={graph_steps}'} "
-        f"sphere_orientation={args.sphere_orientation} "
+        f"sphere_orientation={args.sphere_orientation} pair_threads={sim.solver.pair_threads} "
         f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f} cpu_s={cpu:.2f} "
         f"cpu_psps={args.n * args.worlds * (args.steps - args.warmup) / cpu:.3g}"
     )

@@ -68,12 +68,17 @@ def pair_forces(
     loads: Loads,
     frozen: wp.array(dtype=wp.int32),
     any_frozen: wp.array(dtype=wp.int32),
+    by_slot: int,
     n_spheres: int,
     chunk: int,
 ):
     """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread
-    cost); spheres of frozen worlds keep their history and exert nothing (each slot's world
-    is looked up only while some world is frozen, ``any_frozen[0]``).
+    cost), or with ``by_slot`` of list slots tid*chunk ... (a GPU: one thread per slot, so
+    that neighbouring threads read neighbouring slots and no thread loops over a long list
+    while the others of its warp wait; the owner's sums are then added once per slot, in
+    another order: the same loads to round-off); spheres of frozen worlds keep their history
+    and exert nothing (each slot's world is looked up only while some world is frozen,
+    ``any_frozen[0]``).
 
     The owners' list slots are contiguous (CSR), so the kernel runs over them as one loop,
     the owner of each slot read from ``owner``: no loop per owner, whose trip counts (0, 1,
@@ -86,7 +91,15 @@ def pair_forces(
     zero = vec3(real(0.0), real(0.0), real(0.0))
     M = pp.n_materials
     first = wp.tid() * chunk
-    last = wp.min(first + chunk, n_spheres) - 1
+    k_begin = int(0)
+    k_end = int(0)
+    if by_slot != 0:
+        k_begin = first
+        k_end = wp.min(first + chunk, offsets[n_spheres - 1] + counts[n_spheres - 1])
+    else:
+        last = wp.min(first + chunk, n_spheres) - 1
+        k_begin = offsets[first]
+        k_end = offsets[last] + counts[last]
     # the owner whose sums are open (-1: none) and its body data, read at its first contact
     cur = int(-1)
     b_cur = int(0)
@@ -98,7 +111,7 @@ def pair_forces(
     f_sum = zero
     t_sum = zero
     some_frozen = any_frozen[0] != 0
-    for k in range(offsets[first], offsets[last] + counts[last]):
+    for k in range(k_begin, k_end):
         i = owner[k]
         if some_frozen:
             if frozen[sp.world[i]] != 0:

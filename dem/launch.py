@@ -7,6 +7,9 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
   elements per thread; :func:`chunk_size` is 1 on CUDA (one thread per element) and
   :data:`CPU_CHUNK` on the CPU, where every thread copies the kernel's arguments;
 - *element-wise* kernels get one thread per element on every device;
+- the pair-force kernel takes the neighbour list by owner sphere (a chunk of owners per
+  thread, the CPU's) or by list slot (one thread per slot, CUDA's):
+  :func:`default_pair_threads`;
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
 - :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
   use a one-pass variant that relies on it (the neighbour list's count-and-fill);
@@ -53,14 +56,15 @@ def _scan_chunk_sums(a: wp.array(dtype=wp.int32), sums: wp.array(dtype=wp.int32)
     sums[t] = s
 
 
+_SCAN_TILE = wp.constant(SCAN_CHUNKS)
+
+
 @wp.kernel
-def _scan_sums(sums: wp.array(dtype=wp.int32), count: int):
-    """Exclusive scan of the chunk sums in place (one thread)."""
-    run = wp.int32(0)
-    for t in range(count):
-        s = sums[t]
-        sums[t] = run
-        run += s
+def _scan_sums(sums: wp.array(dtype=wp.int32)):
+    """Exclusive scan of the chunk sums in place, as one tile of one block (a single thread
+    looping over them took some 90 us on a GPU); the entries past the scan's chunk count are
+    scanned too and never read."""
+    wp.tile_store(sums, wp.tile_scan_exclusive(wp.tile_load(sums, shape=_SCAN_TILE)))
 
 
 @wp.kernel
@@ -90,6 +94,18 @@ def serial_threads(device) -> bool:
     """Whether a launch's threads run one after the other in thread order (Warp's CPU backend
     loops over them): a kernel may then pass a running cursor from thread to thread."""
     return not device.is_cuda
+
+
+PAIR_THREADS = ("owner", "slot")
+
+
+def default_pair_threads(device) -> str:
+    """How the pair-force kernel's threads take the neighbour list on ``device``: "slot" on
+    CUDA (one thread per list slot: neighbouring threads read neighbouring slots, and no
+    thread loops over an owner's partners while the rest of its warp waits), "owner" on the
+    CPU (a chunk of owner spheres per thread, each owner's loads summed before they are
+    added: bitwise the same whatever the chunk)."""
+    return "slot" if wp.get_device(device).is_cuda else "owner"
 
 
 def chunked_dim(device, n: int) -> tuple[int, int]:
@@ -139,16 +155,21 @@ class LaunchCache:
         return tuple([None if i == vary else a if isinstance(a, (int, float)) else id(a)
                       for i, a in enumerate(inputs)])
 
-    def launch(self, kernel, dim, inputs: list, vary: int | None = None):
+    def launch(self, kernel, dim, inputs: list, vary: int | None = None, tile_block: int | None = None):
         """Launch ``kernel`` over ``dim`` threads (one per element); ``vary`` is the index
         of a scalar argument (a time, say) that changes from call to call: it is left out
         of the recording's key and set anew at every replay (not inside a captured graph,
         which keeps the value it was captured with: the engine keeps such values on the
-        device)."""
+        device). ``tile_block``: a tile kernel, ``dim`` blocks of that many threads."""
         key = (kernel.key, dim, self._signature(inputs, vary))
         hit = self._cmds.get(key)
         if hit is None:
-            hit = (wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True, **self._block), inputs)
+            if tile_block is None:
+                cmd = wp.launch(kernel, dim, inputs=inputs, device=self.device, record_cmd=True, **self._block)
+            else:
+                cmd = wp.launch_tiled(kernel, dim=dim, inputs=inputs, device=self.device, record_cmd=True,
+                                      block_dim=tile_block)
+            hit = (cmd, inputs)
             self._cmds[key] = hit  # the inputs stay referenced so that their ids stay unique
         elif vary is not None:
             hit[0].set_param_at_index(vary, inputs[vary])
@@ -186,7 +207,7 @@ class LaunchCache:
         threads = (n + chunk - 1) // chunk
         sums = self._chunk_sums
         self.launch(_scan_chunk_sums, threads, [a, sums, n, chunk])
-        self.launch(_scan_sums, 1, [sums, threads])
+        self.launch(_scan_sums, 1, [sums], tile_block=SCAN_CHUNKS)
         self.launch(_scan_chunks, threads, [a, sums, out, n, chunk])
 
     # ---------------------------------------------------------------- graphs

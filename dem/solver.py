@@ -26,7 +26,7 @@ from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
 from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_HOST, STOP_OVERFLOW, TARGET
-from .launch import LaunchCache, StepPolicy
+from .launch import PAIR_THREADS, LaunchCache, StepPolicy, default_pair_threads
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
@@ -83,6 +83,11 @@ class SolverOptions:
         CUDA threads per block of the contact and integration kernels (a multiple of 32
         from 32 to 1024; default 256). A tuning knob for the GPU: results do not depend on
         it, and the CPU ignores it.
+    pair_threads : {"owner", "slot"}, optional
+        How the pair-force kernel's threads take the neighbour list: a chunk of owner
+        spheres per thread, or one thread per list slot; default by device
+        (:func:`dem.launch.default_pair_threads`: "slot" on CUDA, "owner" on the CPU). The
+        loads agree to round-off (the owner's sums are added in another order).
     graph_steps : int, optional
         Launch policy of :meth:`dem.simulation.Simulation.advance` (see
         :class:`dem.launch.StepPolicy`): None (default) runs the steps as captured graphs
@@ -106,6 +111,7 @@ class SolverOptions:
     cell_size: float | None = None
     pair_capacity: int | None = None
     block_dim: int = 256
+    pair_threads: str | None = None
     graph_steps: int | None = None
 
     def __post_init__(self):
@@ -123,6 +129,8 @@ class SolverOptions:
             check_positive("pair_capacity", self.pair_capacity)
         if not isinstance(self.block_dim, int) or self.block_dim % 32 or not 32 <= self.block_dim <= 1024:
             raise ValueError(f"block_dim = {self.block_dim!r} is not allowed; use a multiple of 32 from 32 to 1024")
+        if self.pair_threads is not None:
+            check_choice("pair_threads", self.pair_threads, PAIR_THREADS)
         if self.graph_steps is not None and (isinstance(self.graph_steps, bool) or not isinstance(self.graph_steps, int)
                                              or self.graph_steps < 0):
             raise ValueError(f"graph_steps = {self.graph_steps!r} is not allowed; use None (default), 0 (eager) "
@@ -164,6 +172,7 @@ class Solver:
         self.policy = StepPolicy(model.device, opt.graph_steps)
         self.checks = None  # per-world checks carried in the runs (attach; dem.settling)
         self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache)
+        self.pair_threads = opt.pair_threads or default_pair_threads(model.device)
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
         co.coulomb_spring_only = 1 if opt.coulomb_spring_only else 0
@@ -296,11 +305,14 @@ class Solver:
         if m.n_spheres == 0:
             return
         p = self.pairs
-        self._cache.chunked(contacts.pair_forces, m.n_spheres,
-                       [kin_state.kin, m.spheres, m.pairs, p.offsets, p.counts, p.nbr, p.owner, p.r_star,
-                        p.m_star, p.i_star, hist_in.pair_xi,
-                        hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
-                        loads_state.loads, control.arrays.world_frozen, control.arrays.any_frozen])
+        args = [kin_state.kin, m.spheres, m.pairs, p.offsets, p.counts, p.nbr, p.owner, p.r_star, p.m_star, p.i_star,
+                hist_in.pair_xi, hist_in.pair_mr, hist_out.pair_xi, hist_out.pair_mr, self.dt, self.contact_options,
+                loads_state.loads, control.arrays.world_frozen, control.arrays.any_frozen]
+        if self.pair_threads == "slot":
+            # over the list's capacity: threads past the device's length exit (no host value)
+            self._cache.launch(contacts.pair_forces, p.capacity, args + [1, m.n_spheres, 1])
+        else:
+            self._cache.chunked(contacts.pair_forces, m.n_spheres, args + [0])
         if m.n_walls:
             # over the list's capacity: the kernel stops at the device count, no host value needed
             self._cache.chunked(contacts.wall_forces, m.n_spheres,
