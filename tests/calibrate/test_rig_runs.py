@@ -2,6 +2,7 @@
 core): mass balance, strike-off volume, the ledge door, the heap in the bin, the layered
 bucket, AoR by image and by positions, and `calibrate rig` / `render` / `measure`."""
 
+import csv
 import dataclasses
 import json
 import math
@@ -177,6 +178,16 @@ def test_cli_rig_render_measure_saved_output(device, tmp_path):
     assert f"reproduce: {cmd}" in r.output
     args = shlex.split(cmd)[1:] + ["--out", str(tmp_path / "again-aor")]
     i = CliRunner().invoke(imaging_main, args)
-    assert i.exit_code == 0, (i.output, r.output)
-    summary = json.loads((tmp_path / "again-aor" / "summary.json").read_text())
-    assert summary["metrics"]["aor_deg"]["mean"] == pytest.approx(res["kpis"]["aor"], abs=1e-9)
+    # the same status and angle as the rig's own measurement (a coarse x4 pile's slope may be
+    # "suspect", as one GPU trajectory's was: the folder then has no "ok" image and exits 1)
+    meas = res["measurement"]["image"]
+    (row,) = list(csv.DictReader((tmp_path / "again-aor" / "aor.csv").open()))
+    assert row["status"] == meas["status"], (i.output, meas)
+    if meas["aor_deg"] is None:
+        assert row["aor_deg"] == ""
+    else:
+        assert float(row["aor_deg"]) == pytest.approx(meas["aor_deg"], abs=1e-5)
+    assert (i.exit_code == 0) == (meas["status"] == "ok"), i.output
+    if meas["status"] == "ok":
+        summary = json.loads((tmp_path / "again-aor" / "summary.json").read_text())
+        assert summary["metrics"]["aor_deg"]["mean"] == pytest.approx(res["kpis"]["aor"], abs=1e-9)

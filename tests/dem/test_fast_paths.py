@@ -158,7 +158,10 @@ def test_sphere_positions_are_the_body_positions_where_every_body_is_a_sphere(de
     assert model.spheres_are_bodies and state.kin.sphere_x is state.kin.body_x
     ref_model, ref_state = _pile(device, False)
     assert ref_state.kin.sphere_x is not ref_state.kin.body_x
-    sims = [Simulation(mo, st, SolverOptions(dt=DT / 5)) for mo, st in ((model, state), (ref_model, ref_state))]
+    # owner threads on every device: their loads are summed in one order per owner, so that a GPU
+    # too gives the two models' trajectories to the bit (its slot threads add them in any order)
+    opt = SolverOptions(dt=DT / 5, pair_threads="owner")
+    sims = [Simulation(mo, st, opt) for mo, st in ((model, state), (ref_model, ref_state))]
     for sim in sims:
         sim.advance(2000)
     a, r = (s.state for s in sims)
