@@ -67,14 +67,16 @@ if [ "$what" = profile ]; then
     timeout ${TR:-240} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch ${RIG_BATCH:-64} --profile-after ${AFTER:-1.0}
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_profile.log"
 fi
-# ab: a kernel change measured in one call: the 1e6 box by slot and by owner (PAIR_THREADS), float32,
-# the one-sphere floor, 512 worlds, the paper-scale ledge (1 world to the end, 64 worlds profiled
+# ab: a kernel change measured in one call: the cost of a graph node by kind (bench/graph_nodes.py),
+# the 1e6 box (pair threads PAIR_THREADS, e.g. "slot owner"; sphere orientation off), float32, the one-sphere floor, 512 worlds, the paper-scale ledge (1 world to the end, 64 worlds profiled
 # after AFTER simulated s), then the cuda-parametrised tests
 if [ "$what" = ab ]; then
   {
-    for t in slot owner; do
+    timeout ${TS:-60} python3 bench/graph_nodes.py --device cuda:0
+    for t in ${PAIR_THREADS:-slot}; do
       timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000} --pair-threads $t
     done
+    timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000} --sphere-orientation off
     SEGCAL_DEM_PRECISION=float32 timeout ${T32:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000}
     timeout ${TS:-30} python3 bench/settle_box.py --device cuda:0 --n 1 --steps 20000
     timeout ${TW:-60} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds 512 --steps ${STEPSW:-2000} --vary-friction

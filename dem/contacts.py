@@ -238,10 +238,15 @@ def _local_time(ctl: Prescribed, k: int, step: int, dt: real):
 
 
 @wp.kernel
-def wall_poses(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offset: int, dt: real):
+def wall_poses(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offset: int, dt: real,
+               drift_offset: int, half_skin: real, flags: wp.array(dtype=wp.int32)):
     """Displacement, rotation, velocity and angular velocity of every wall at step
     ``clock[0] + offset`` (the step number lives on the device: a captured run of steps
-    reads it there, and no launch argument changes from step to step)."""
+    reads it there, and no launch argument changes from step to step). With ``drift_offset``
+    >= 0, also ask for new wall-candidate lists (flags[0] = 1) once a moving wall may have
+    travelled more than half the skin at step ``clock[0] + drift_offset`` since the lists
+    were built (with the spheres' own half-skin test no contact can be missed): a step's
+    last wall update carries the check, so that it costs no launch of its own."""
     k = wp.tid()
     step = clock[0] + offset
     d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
@@ -251,18 +256,8 @@ def wall_poses(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offs
     wa.vel[k] = v
     wa.omega[k] = ax * om
     wa.path[k] = path
-
-
-@wp.kernel
-def wall_drift_flag(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offset: int, dt: real,
-                    half_skin: real, flags: wp.array(dtype=wp.int32)):
-    """Ask for new wall-candidate lists (flags[0] = 1) once a moving wall may have
-    travelled more than half the skin at step ``clock[0] + offset`` since the lists were
-    built; with the spheres' own half-skin test no contact can be missed."""
-    k = wp.tid()
-    step = clock[0] + offset
-    if wa.moving[k] != 0:
-        d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
+    if drift_offset >= 0 and wa.moving[k] != 0:
+        d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, clock[0] + drift_offset, dt))
         if path - wa.path_ref[k] > half_skin:
             flags[0] = 1
 
@@ -464,7 +459,7 @@ def wall_candidates(
     ctl: Prescribed,
 ):
     """Walls of its world within radius + skin of each sphere (at their current pose;
-    :func:`wall_drift_flag` renews the lists before a moving wall has gone half the skin);
+    :func:`wall_poses` asks for new lists before a moving wall has gone half the skin);
     ncand = -1 when there are more than MAXCAND (then every wall is checked)."""
     s = wp.tid()
     world = sp.world[s]

@@ -197,18 +197,40 @@ def verlet_kick(bo: Bodies, loads: Loads, gravity: vec3, dt: real, kin: Kinemati
         kin.body_w[b] = wp.quat_rotate(q, vec3(L_b[0] * inv_i[0], L_b[1] * inv_i[1], L_b[2] * inv_i[2]))
 
 
-@wp.kernel
-def begin_step(flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.int32),
-               removed_out: wp.array(dtype=wp.int32)):
-    """Reset the step's flags and carry the per-world removal counts into the output state
-    (one launch instead of two copies)."""
-    i = wp.tid()
+@wp.func
+def _begin(i: int, flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.int32),
+           removed_out: wp.array(dtype=wp.int32)):
     if i == FLAG_BAD_BODY:
         flags[i] = NO_BAD_BODY
     elif i < flags.shape[0]:
         flags[i] = 0
     if i < removed_in.shape[0]:
         removed_out[i] = removed_in[i]
+
+
+@wp.kernel
+def begin_step(flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.int32),
+               removed_out: wp.array(dtype=wp.int32)):
+    """Reset the step's flags and carry the per-world removal counts into the output state
+    (one launch instead of two copies)."""
+    _begin(wp.tid(), flags, removed_in, removed_out)
+
+
+@wp.kernel
+def begin_step_clearing(flags: wp.array(dtype=wp.int32), removed_in: wp.array(dtype=wp.int32),
+                        removed_out: wp.array(dtype=wp.int32), f: wp.array(dtype=vec3), t: wp.array(dtype=vec3),
+                        wall_force: wp.array(dtype=vec3)):
+    """:func:`begin_step`, and the loads that the step's contacts add to cleared (the bodies'
+    forces and torques, the walls' forces): one launch instead of four, a GPU's policy
+    (:func:`dem.launch.clears_in_begin_step`), where each is a node of the step's graph."""
+    i = wp.tid()
+    _begin(i, flags, removed_in, removed_out)
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    if i < f.shape[0]:
+        f[i] = zero
+        t[i] = zero
+    if i < wall_force.shape[0]:
+        wall_force[i] = zero
 
 
 # ---------------------------------------------------------------- a run of steps on the device

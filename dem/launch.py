@@ -7,6 +7,7 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
   elements per thread; :func:`chunk_size` is 1 on CUDA (one thread per element) and
   :data:`CPU_CHUNK` on the CPU, where every thread copies the kernel's arguments;
 - *element-wise* kernels get one thread per element on every device;
+- a step's first kernel clears the loads on CUDA (:func:`clears_in_begin_step`);
 - the pair-force kernel takes the neighbour list by owner sphere (a chunk of owners per
   thread, the CPU's) or by list slot (one thread per slot, CUDA's):
   :func:`default_pair_threads`;
@@ -106,6 +107,14 @@ def default_pair_threads(device) -> str:
     CPU (a chunk of owner spheres per thread, each owner's loads summed before they are
     added: bitwise the same whatever the chunk)."""
     return "slot" if wp.get_device(device).is_cuda else "owner"
+
+
+def clears_in_begin_step(device) -> bool:
+    """Whether a step clears the loads its contacts add to inside its first kernel
+    (:func:`dem.integrate.begin_step_clearing`): on CUDA, where each clear is otherwise a node
+    of the step's graph (a few us each, a small model's step being a dozen nodes); the CPU
+    clears them as memsets (a kernel over every body would cost more there)."""
+    return wp.get_device(device).is_cuda
 
 
 def chunked_dim(device, n: int) -> tuple[int, int]:

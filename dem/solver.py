@@ -26,7 +26,7 @@ from . import contacts, integrate
 from .contact_laws import ContactOptions
 from .collision import PairList
 from .integrate import BAD_BODY, BAD_STEP, BAD_WORLD, CLOCK, REMOVED_ANY, RUN, STOP, STOP_BAD, STOP_HOST, STOP_OVERFLOW, TARGET
-from .launch import PAIR_THREADS, LaunchCache, StepPolicy, default_pair_threads
+from .launch import PAIR_THREADS, LaunchCache, StepPolicy, clears_in_begin_step, default_pair_threads
 from .precision import vec3
 from .validation import check_choice, check_nonnegative, check_positive
 
@@ -246,14 +246,17 @@ class Solver:
         if m.n_walls and m.has_moving_walls:
             wp.launch(contacts.wall_poses, m.n_walls, inputs=[m.walls, control.arrays,
                                                               wp.array([int(step)], dtype=wp.int32, device=m.device),
-                                                              0, self.dt], device=m.device)
+                                                              0, self.dt, -1, 0.0, self._flags], device=m.device)
 
-    def _update_walls(self, control, offset: int = 0):
-        """Wall poses at the device's step number plus ``offset``."""
+    def _update_walls(self, control, offset: int = 0, drift_offset: int = -1):
+        """Wall poses at the device's step number plus ``offset``; with ``drift_offset`` >= 0 the
+        lists are renewed at the next rebuild if a wall may have gone half the skin by the step
+        number plus ``drift_offset`` (:func:`dem.contacts.wall_poses`)."""
         m = self.model
         if m.n_walls and m.has_moving_walls:
             self._cache.launch(contacts.wall_poses, m.n_walls, [m.walls, control.arrays, self._clock,
-                                                               int(offset), self.dt])
+                                                               int(offset), self.dt, int(drift_offset),
+                                                               0.5 * self.pairs.skin, self._flags])
 
     def rebuild_lists(self, state, spare, control, check: bool = True):
         """Rebuild the neighbour list and the list of spheres near walls from ``state``
@@ -294,13 +297,15 @@ class Solver:
         """Spheres in the near-wall list (a read from the device)."""
         return int(self.near_count.numpy()[0])
 
-    def compute_loads(self, kin_state, hist_in, hist_out, loads_state, control):
-        """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out."""
+    def compute_loads(self, kin_state, hist_in, hist_out, loads_state, control, cleared: bool = False):
+        """Contact loads at ``kin_state``'s configuration into ``loads_state.loads``; history in -> out
+        (``cleared``: the loads and the walls' forces were cleared already, by the step's first kernel)."""
         m = self.model
-        loads_state.loads.f.zero_()
-        loads_state.loads.t.zero_()
-        if m.n_walls:
-            m.walls.force.zero_()
+        if not cleared:
+            loads_state.loads.f.zero_()
+            loads_state.loads.t.zero_()
+            if m.n_walls:
+                m.walls.force.zero_()
         hist_out.ensure_pair_capacity(self.pairs.capacity)
         if m.n_spheres == 0:
             return
@@ -347,14 +352,22 @@ class Solver:
         dt = self.dt
         L = self._cache
         frozen = control.arrays.world_frozen
-        L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds),
-                 [self._flags, state_in.removed, state_out.removed])
+        verlet = self.options.integrator == "verlet"
+        begin = [self._flags, state_in.removed, state_out.removed]
+        clearing = not verlet and clears_in_begin_step(m.device)  # the loads this step adds to: state_in's
+        if clearing:
+            L.launch(integrate.begin_step_clearing, max(self._flags.shape[0], m.n_worlds, m.n_bodies, m.n_walls),
+                     begin + [state_in.loads.f, state_in.loads.t, m.walls.force])
+        else:
+            L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds), begin)
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen, self.pairs.x_ref,
                  0.5 * self.pairs.skin, 1 if m.sphere_orientation else 0]
-        verlet = self.options.integrator == "verlet"
+        # the step's last wall update asks for new lists if a wall may have gone half the skin by
+        # the step after next (the next step evaluates wall contacts at t_out (euler) or t_out + dt
+        # (verlet)); the flags it sets were reset by begin_step above
         if not verlet:
-            self._update_walls(control, 0)
-            self.compute_loads(state_in, state_in, state_out, state_in, control)
+            self._update_walls(control, 0, drift_offset=2)
+            self.compute_loads(state_in, state_in, state_out, state_in, control, cleared=clearing)
             L.chunked(integrate.advance_bodies, m.n_bodies,
                       [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, dt, state_out.kin] + integ)
         else:
@@ -362,14 +375,10 @@ class Solver:
             L.chunked(integrate.advance_bodies, m.n_bodies,
                       [m.bodies, m.spheres, state_in.kin, state_in.loads, self.gravity, dt, 0.5 * dt,
                        state_out.kin] + integ)
-            self._update_walls(control, 1)
+            self._update_walls(control, 1, drift_offset=2)
             self.compute_loads(state_out, state_in, state_out, state_out, control)
             L.chunked(integrate.verlet_kick, m.n_bodies, [m.bodies, state_out.loads, self.gravity, dt, state_out.kin,
                                                           frozen])
-        if m.n_walls and m.has_moving_walls:
-            # the next step evaluates wall contacts at t_out (euler) or t_out + dt (verlet)
-            L.launch(contacts.wall_drift_flag, m.n_walls,
-                     [m.walls, control.arrays, self._clock, 2, dt, 0.5 * self.pairs.skin, self._flags])
         L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, m.bodies.world, 1 if verlet else 0])
 
     def _two_steps(self, a, b, control):
