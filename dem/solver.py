@@ -382,7 +382,10 @@ class Solver:
         L.launch(integrate.end_step, 1, [self._run, self._flags, self._need_loads, m.bodies.world, 1 if verlet else 0])
 
     def _two_steps(self, a, b, control):
-        self._step(a, b, control)
+        """The body of a captured loop of steps (:meth:`LaunchCache.loop` over the run's flag):
+        the loop tests the flag before its body, so the first step needs no condition of its
+        own (on CUDA each condition is a graph node of some 7 us, bench/graph_nodes.py)."""
+        self._step_body(a, b, control)
         self._step(b, a, control)
 
     # ---------------------------------------------------------------- runs of steps

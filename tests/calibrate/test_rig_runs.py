@@ -182,7 +182,7 @@ def test_cli_rig_render_measure_saved_output(device, tmp_path):
     # "suspect", as one GPU trajectory's was: the folder then has no "ok" image and exits 1)
     meas = res["measurement"]["image"]
     (row,) = list(csv.DictReader((tmp_path / "again-aor" / "aor.csv").open()))
-    assert row["status"] == meas["status"], (i.output, meas)
+    assert row["status"].split(":")[0] == meas["status"], (i.output, meas)  # "suspect: <reason>"
     if meas["aor_deg"] is None:
         assert row["aor_deg"] == ""
     else:
