@@ -41,7 +41,8 @@ class WorldResult:
     status : {"ok", "suspect", "failed"}
         "ok": every KPI measured and every stage ended on its criterion; "suspect": KPIs
         measured but a stage ended on its time cap with the material still moving, the
-        image measurement did not pass imaging's quality gates, the mass balance does
+        image measurement did not pass imaging's quality gates, the screenshot's and the
+        positions' angle disagree (:func:`slopes_disagree`), the mass balance does
         not close, or some KPIs (not all) could not be measured (``warnings`` says which;
         the measured ones are kept); "failed": the world diverged or no KPI could be
         measured (``error`` says why).
@@ -170,6 +171,33 @@ def missing_kpis(names, measured: dict, errors: dict) -> tuple[list, str]:
     return missing, text
 
 
+AOR_AGREEMENT_DEG = 5.0  # the screenshot's and the positions' angle of one slope further apart: suspect
+
+
+def slopes_disagree(kpis: dict, limit_deg: float = AOR_AGREEMENT_DEG) -> str | None:
+    """A warning if the angle of repose from the screenshot (``aor``) and from the particle
+    positions (``aor_positions``) differ by more than ``limit_deg`` (deg): two measures of one
+    slope that far apart say that the slope itself is ill-defined (a handful of coarse grains,
+    a bed still moving), so neither is trusted; None if they agree or one is missing.
+
+    Examples
+    --------
+    >>> slopes_disagree({"aor": 34.7, "aor_positions": 45.7})
+    'the screenshot and the positions give slopes 11.0 deg apart (34.7 and 45.7 deg; at most 5 allowed)'
+    >>> slopes_disagree({"aor": 38.5, "aor_positions": 38.4}) is None
+    True
+    >>> slopes_disagree({"aor_positions": 38.4}) is None
+    True
+    """
+    if "aor" not in kpis or "aor_positions" not in kpis:
+        return None
+    a, b = kpis["aor"], kpis["aor_positions"]
+    if abs(a - b) <= limit_deg:
+        return None
+    return (f"the screenshot and the positions give slopes {abs(a - b):.1f} deg apart ({a:.1f} and {b:.1f} deg; "
+            f"at most {limit_deg:g} allowed)")
+
+
 def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
     """Screenshots, KPIs and records of every world after its run."""
     from dem.render import render_simulation
@@ -209,8 +237,11 @@ def results_of(batch: Batch, runs, wall_s: float, render=True) -> list:
         doubted = [f"{key}: {'; '.join(v.get('reasons') or [v['status']])}"
                    for key, v in details["measurement"].items() if isinstance(v, dict) and v.get("status", "ok") != "ok"]
         res.warnings += [f"the screenshot's {d} (imaging's quality gates)" for d in doubted]
+        apart = slopes_disagree(res.kpis)
+        if apart:
+            res.warnings.append(apart)
         moving = any(r.ended == "time cap" and r.ke_end >= wc.stages.ke_threshold for r in run.records)
-        if res.status == "ok" and (moving or doubted or missing or not details["mass_balance"]["balanced"]):
+        if res.status == "ok" and (moving or doubted or missing or apart or not details["mass_balance"]["balanced"]):
             res.status = "suspect"
         out.append(res)
     return out
