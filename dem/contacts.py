@@ -100,6 +100,8 @@ def pair_forces(
         last = wp.min(first + chunk, n_spheres) - 1
         k_begin = offsets[first]
         k_end = offsets[last] + counts[last]
+    # a build that did not fit lists slots past the capacity (the step is then void and taken again)
+    k_end = wp.min(k_end, nbr.shape[0])
     # the owner whose sums are open (-1: none) and its body data, read at its first contact
     cur = int(-1)
     b_cur = int(0)

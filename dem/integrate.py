@@ -276,7 +276,10 @@ def end_step(run: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), nee
              body_world: wp.array(dtype=wp.int32), verlet: int):
     """Close a step: on a non-finite body, record it (body, world, step) and stop the run without
     advancing the clock (the output state is void, the input the last finite one); else
-    advance the clock and stop at the target."""
+    advance the clock and stop at the target. Nothing once the run has stopped (a rebuild
+    that overflowed, :func:`stop_on_overflow`: the step is void and is taken again)."""
+    if run[RUN] == 0:
+        return
     if verlet != 0:
         need_loads[0] = 0  # the new state's loads are those of its configuration
     bad = flags[FLAG_BAD_BODY]

@@ -332,14 +332,17 @@ class Solver:
         self._cache.cond(self._run, self._step_body, state_in=state_in, state_out=state_out, control=control)
 
     def _step_body(self, state_in, state_out, control):
-        L = self._cache
-        L.cond(self._flags, self._rebuild_body, state_in=state_in, state_out=state_out, control=control)
-        L.cond(self._run, self._advance_body, state_in=state_in, state_out=state_out, control=control)
+        self._cache.cond(self._flags, self._rebuild_body, state_in=state_in, state_out=state_out, control=control)
+        self._advance_body(state_in, state_out, control)
 
     def _rebuild_body(self, state_in, state_out, control):
         self.rebuild_lists(state_in, state_out, control, check=False)
         self._cache.launch(integrate.set_flag, 1, [self._need_loads, 0, 1])
-        # a list that did not fit stops the run before the step (only a rebuild can overflow)
+        # a list that did not fit stops the run (only a rebuild can overflow). The step's kernels
+        # still run, with no condition around them (on CUDA a condition is a graph node of some
+        # 7 us, bench/graph_nodes.py): on the slots that fit, into the spare state and the loads
+        # and wall forces that the retaken step computes anew; end_step, which alone commits a
+        # step (the clock), does nothing once the run has stopped
         self._cache.launch(integrate.stop_on_overflow, 1, [self._run, self.pairs.status])
 
     def _initial_loads(self, state_in, state_out, control):

@@ -78,10 +78,14 @@ def test_no_array_is_reallocated_over_1000_steps_without_overflow(device):
     assert states_after == states_before
 
 
-def test_overflow_grows_the_list_and_keeps_the_trajectory(device):
+@pytest.mark.parametrize("integrator", ["euler", "verlet"])
+def test_overflow_grows_the_list_and_keeps_the_trajectory(device, integrator):
     """A list that starts with 16 slots overflows as the pile forms; it grows and gives the
-    trajectory (positions, spins, pair history) of a run that had room from the start."""
-    small, large = _pile(device, capacity=16), _pile(device, capacity=20000)
+    trajectory (positions, spins, pair history, loads, wall forces) of a run that had room
+    from the start (the overflowing step's kernels ran on the slots that fit, into arrays that
+    the retaken step computes anew)."""
+    small, large = _pile(device, capacity=16, integrator=integrator), _pile(device, capacity=20000,
+                                                                            integrator=integrator)
     for sim in (small, large):
         sim.advance(1500)
     ps, pl = small.solver.pairs, large.solver.pairs
@@ -90,15 +94,15 @@ def test_overflow_grows_the_list_and_keeps_the_trajectory(device):
     assert ps.builds == pl.builds
     assert np.array_equal(ps.pairs(), pl.pairs())
     n = ps.total
-    got = [small.state.positions(), small.state.angular_velocities(), small.state.pair_xi.numpy()[:n],
-           small.state.pair_mr.numpy()[:n]]
-    ref = [large.state.positions(), large.state.angular_velocities(), large.state.pair_xi.numpy()[:n],
-           large.state.pair_mr.numpy()[:n]]
+    got, ref = ([sim.state.positions(), sim.state.angular_velocities(), sim.state.pair_xi.numpy()[:n],
+                 sim.state.pair_mr.numpy()[:n], sim.state.loads.f.numpy(), sim.model.wall_force()]
+                for sim in (small, large))
     assert np.count_nonzero(np.linalg.norm(ref[2], axis=1)) > 30  # tangential history was carried
-    for a, c in zip(got, ref):
-        if device == "cpu":
+    if device == "cpu":
+        for a, c in zip(got, ref):
             assert np.array_equal(a, c)
-        else:
+    else:  # the motion and histories (the loads follow each overlap's round-off, see repeat_tolerance)
+        for a, c in zip(got[:4], ref[:4]):
             assert_repeat_close(a, c)
 
 
