@@ -47,6 +47,55 @@ class NearRecords:
     cand: wp.array(dtype=wp.int32)
 
 
+@wp.func(inline=True)  # see the module docstring: the engine's structs are not copied per call
+def _pair_overlap(kin: Kinematics, sp: Spheres, i: int, j: int):
+    """Whether listed spheres i and j touch (1; 0 when apart or a body is out of the run: it
+    exerts nothing and keeps no history), their centres' difference, distance and overlap."""
+    d = kin.sphere_x[i] - kin.sphere_x[j]
+    # most listed pairs are apart: tell them by the squared distance, without the square
+    # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
+    # exact test below decides the rest, so no decision changes)
+    d2 = wp.dot(d, d)
+    r_ij = sp.radius[i] + sp.radius[j]
+    touch = int(0)
+    dist = real(0.0)
+    delta = real(0.0)
+    if d2 <= r_ij * r_ij * _APART:
+        dist = wp.sqrt(d2)
+        delta = r_ij - dist
+        # an inactive body is tested after the distance: most pairs are apart
+        if delta > real(0.0) and dist > real(0.0):
+            if kin.body_active[sp.body[i]] != 0 and kin.body_active[sp.body[j]] != 0:
+                touch = 1
+    return touch, d, dist, delta
+
+
+@wp.func(inline=True)
+def _pair_load(kin: Kinematics, sp: Spheres, pp: PairParams, k: int, i: int, j: int, d: vec3, dist: real,
+               delta: real, X_i: vec3, v_bi: vec3, w_bi: vec3, mat_i: int, row: int, r_star: wp.array(dtype=real),
+               m_star: wp.array(dtype=real), i_star: wp.array(dtype=real), xi_in: wp.array(dtype=vec3),
+               mr_in: wp.array(dtype=vec3), dt: real, opt: ContactOptions):
+    """The force and rolling torque of touching slot k (owner i, whose body is at X_i with
+    velocity v_bi and spin w_bi; partner j), the new tangential and rolling history, and both
+    contact arms from the bodies' centres."""
+    M = pp.n_materials
+    n = d / dist
+    c_i = sp.radius[i] - real(0.5) * delta
+    c_j = sp.radius[j] - real(0.5) * delta
+    arm_i = (kin.sphere_x[i] - c_i * n) - X_i
+    bj = sp.body[j]
+    arm_j = (kin.sphere_x[j] + c_j * n) - kin.body_x[bj]
+    w_bj = kin.body_w[bj]
+    v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
+    mat_j = sp.material[j]
+    f, mroll, xi_new, mr_new = hertz_mindlin(
+        n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
+        pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j], r_star[k], m_star[k], i_star[k],
+        pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
+    )
+    return f, mroll, xi_new, mr_new, arm_i, arm_j
+
+
 @wp.kernel
 def pair_forces(
     kin: Kinematics,
@@ -68,17 +117,12 @@ def pair_forces(
     loads: Loads,
     frozen: wp.array(dtype=wp.int32),
     any_frozen: wp.array(dtype=wp.int32),
-    by_slot: int,
     n_spheres: int,
     chunk: int,
 ):
     """Pair contacts of owner spheres tid*chunk ... (chunks amortise the CPU's per-thread
-    cost), or with ``by_slot`` of list slots tid*chunk ... (a GPU: one thread per slot, so
-    that neighbouring threads read neighbouring slots and no thread loops over a long list
-    while the others of its warp wait; the owner's sums are then added once per slot, in
-    another order: the same loads to round-off); spheres of frozen worlds keep their history
-    and exert nothing (each slot's world is looked up only while some world is frozen,
-    ``any_frozen[0]``).
+    cost); spheres of frozen worlds keep their history and exert nothing (each slot's world
+    is looked up only while some world is frozen, ``any_frozen[0]``).
 
     The owners' list slots are contiguous (CSR), so the kernel runs over them as one loop,
     the owner of each slot read from ``owner``: no loop per owner, whose trip counts (0, 1,
@@ -91,17 +135,9 @@ def pair_forces(
     zero = vec3(real(0.0), real(0.0), real(0.0))
     M = pp.n_materials
     first = wp.tid() * chunk
-    k_begin = int(0)
-    k_end = int(0)
-    if by_slot != 0:
-        k_begin = first
-        k_end = wp.min(first + chunk, offsets[n_spheres - 1] + counts[n_spheres - 1])
-    else:
-        last = wp.min(first + chunk, n_spheres) - 1
-        k_begin = offsets[first]
-        k_end = offsets[last] + counts[last]
+    last = wp.min(first + chunk, n_spheres) - 1
     # a build that did not fit lists slots past the capacity (the step is then void and taken again)
-    k_end = wp.min(k_end, nbr.shape[0])
+    k_end = wp.min(offsets[last] + counts[last], nbr.shape[0])
     # the owner whose sums are open (-1: none) and its body data, read at its first contact
     cur = int(-1)
     b_cur = int(0)
@@ -113,7 +149,7 @@ def pair_forces(
     f_sum = zero
     t_sum = zero
     some_frozen = any_frozen[0] != 0
-    for k in range(k_begin, k_end):
+    for k in range(offsets[first], k_end):
         i = owner[k]
         if some_frozen:
             if frozen[sp.world[i]] != 0:
@@ -121,31 +157,8 @@ def pair_forces(
                 mr_out[k] = mr_in[k]
                 continue
         j = nbr[k]
-        x_i = kin.sphere_x[i]
-        r_i = sp.radius[i]
-        x_j = kin.sphere_x[j]
-        r_j = sp.radius[j]
-        d = x_i - x_j
-        # most listed pairs are apart: tell them by the squared distance, without the square
-        # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
-        # exact test below decides the rest, so no decision changes)
-        d2 = wp.dot(d, d)
-        r_ij = r_i + r_j
-        if d2 > r_ij * r_ij * _APART:
-            xi_out[k] = zero
-            mr_out[k] = zero
-            continue
-        dist = wp.sqrt(d2)
-        delta = r_ij - dist
-        if delta <= real(0.0) or dist <= real(0.0):
-            xi_out[k] = zero
-            mr_out[k] = zero
-            continue
-        # a pair with an inactive body exerts nothing and keeps no history, like one apart
-        # (tested after the distance: most pairs are apart, and the result is the same)
-        bi = sp.body[i]
-        bj = sp.body[j]
-        if kin.body_active[bi] == 0 or kin.body_active[bj] == 0:
+        touch, d, dist, delta = _pair_overlap(kin, sp, i, j)
+        if touch == 0:
             xi_out[k] = zero
             mr_out[k] = zero
             continue
@@ -154,36 +167,87 @@ def pair_forces(
                 wp.atomic_add(loads.f, b_cur, f_sum)
                 wp.atomic_add(loads.t, b_cur, t_sum)
             cur = i
-            b_cur = bi
+            b_cur = sp.body[i]
             f_sum = zero
             t_sum = zero
-            X_i = kin.body_x[bi]
-            v_bi = kin.body_v[bi]
-            w_bi = kin.body_w[bi]
+            X_i = kin.body_x[b_cur]
+            v_bi = kin.body_v[b_cur]
+            w_bi = kin.body_w[b_cur]
             mat_i = sp.material[i]
             row = (sp.world[i] * M + mat_i) * M
-        n = d / dist
-        c_i = r_i - real(0.5) * delta
-        c_j = r_j - real(0.5) * delta
-        arm_i = (x_i - c_i * n) - X_i
-        arm_j = (x_j + c_j * n) - kin.body_x[bj]
-        w_bj = kin.body_w[bj]
-        v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
-        mat_j = sp.material[j]
-        f, mroll, xi_new, mr_new = hertz_mindlin(
-            n, delta, v_rel, w_bi - w_bj, xi_in[k], mr_in[k],
-            pp.e_star[mat_i * M + mat_j], pp.g_star[mat_i * M + mat_j], r_star[k], m_star[k], i_star[k],
-            pp.beta[row + mat_j], pp.mu_s[row + mat_j], pp.mu_r[row + mat_j], dt, opt,
-        )
+        f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, i, j, d, dist, delta, X_i, v_bi, w_bi,
+                                                            mat_i, row, r_star, m_star, i_star, xi_in, mr_in, dt,
+                                                            opt)
         xi_out[k] = xi_new
         mr_out[k] = mr_new
         f_sum += f
         t_sum += wp.cross(arm_i, f) + mroll
+        bj = sp.body[j]
         wp.atomic_add(loads.f, bj, -f)
         wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
     if cur >= 0:
         wp.atomic_add(loads.f, b_cur, f_sum)
         wp.atomic_add(loads.t, b_cur, t_sum)
+
+
+@wp.kernel
+def pair_forces_slot(
+    kin: Kinematics,
+    sp: Spheres,
+    pp: PairParams,
+    offsets: wp.array(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
+    nbr: wp.array(dtype=wp.int32),
+    owner: wp.array(dtype=wp.int32),
+    r_star: wp.array(dtype=real),
+    m_star: wp.array(dtype=real),
+    i_star: wp.array(dtype=real),
+    xi_in: wp.array(dtype=vec3),
+    mr_in: wp.array(dtype=vec3),
+    xi_out: wp.array(dtype=vec3),
+    mr_out: wp.array(dtype=vec3),
+    dt: real,
+    opt: ContactOptions,
+    loads: Loads,
+    frozen: wp.array(dtype=wp.int32),
+    any_frozen: wp.array(dtype=wp.int32),
+    n_spheres: int,
+):
+    """:func:`pair_forces` with one thread per list slot (a GPU's, launched over the list's
+    capacity; threads past the device's length exit): neighbouring threads read neighbouring
+    slots, no thread loops over an owner's partners while the rest of its warp waits, and
+    no sums stay open across slots (fewer registers). Both bodies' loads are added per slot,
+    in whatever order the threads come: the same loads to round-off."""
+    k = wp.tid()
+    if k >= wp.min(offsets[n_spheres - 1] + counts[n_spheres - 1], nbr.shape[0]):
+        return
+    i = owner[k]
+    if any_frozen[0] != 0:
+        if frozen[sp.world[i]] != 0:
+            xi_out[k] = xi_in[k]
+            mr_out[k] = mr_in[k]
+            return
+    j = nbr[k]
+    touch, d, dist, delta = _pair_overlap(kin, sp, i, j)
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    if touch == 0:
+        xi_out[k] = zero
+        mr_out[k] = zero
+        return
+    M = pp.n_materials
+    bi = sp.body[i]
+    mat_i = sp.material[i]
+    f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, i, j, d, dist, delta, kin.body_x[bi],
+                                                        kin.body_v[bi], kin.body_w[bi], mat_i,
+                                                        (sp.world[i] * M + mat_i) * M, r_star, m_star, i_star,
+                                                        xi_in, mr_in, dt, opt)
+    xi_out[k] = xi_new
+    mr_out[k] = mr_new
+    bj = sp.body[j]
+    wp.atomic_add(loads.f, bi, f)
+    wp.atomic_add(loads.t, bi, wp.cross(arm_i, f) + mroll)
+    wp.atomic_add(loads.f, bj, -f)
+    wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
 
 
 @wp.func

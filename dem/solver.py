@@ -315,9 +315,9 @@ class Solver:
                 loads_state.loads, control.arrays.world_frozen, control.arrays.any_frozen]
         if self.pair_threads == "slot":
             # over the list's capacity: threads past the device's length exit (no host value)
-            self._cache.launch(contacts.pair_forces, p.capacity, args + [1, m.n_spheres, 1])
+            self._cache.launch(contacts.pair_forces_slot, p.capacity, args + [m.n_spheres])
         else:
-            self._cache.chunked(contacts.pair_forces, m.n_spheres, args + [0])
+            self._cache.chunked(contacts.pair_forces, m.n_spheres, args)
         if m.n_walls:
             # over the list's capacity: the kernel stops at the device count, no host value needed
             self._cache.chunked(contacts.wall_forces, m.n_spheres,
