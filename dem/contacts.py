@@ -60,11 +60,13 @@ def _pair_overlap(kin: Kinematics, sp: Spheres, i: int, j: int):
     touch = int(0)
     dist = real(0.0)
     delta = real(0.0)
-    if d2 <= r_ij * r_ij * _APART:
+    # (the tests are written as "not apart", so that a non-finite position makes a contact, as
+    # it always did: its loads spread the non-finite values that stop the run)
+    if not (d2 > r_ij * r_ij * _APART):
         dist = wp.sqrt(d2)
         delta = r_ij - dist
         # an inactive body is tested after the distance: most pairs are apart
-        if delta > real(0.0) and dist > real(0.0):
+        if not (delta <= real(0.0) or dist <= real(0.0)):
             if kin.body_active[sp.body[i]] != 0 and kin.body_active[sp.body[j]] != 0:
                 touch = 1
     return touch, d, dist, delta

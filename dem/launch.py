@@ -8,9 +8,9 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
   :data:`CPU_CHUNK` on the CPU, where every thread copies the kernel's arguments;
 - *element-wise* kernels get one thread per element on every device;
 - a step's first kernel clears the loads on CUDA (:func:`clears_in_begin_step`);
-- the pair-force kernel takes the neighbour list by owner sphere (a chunk of owners per
-  thread, the CPU's) or by list slot (one thread per slot, CUDA's):
-  :func:`default_pair_threads`;
+- pair forces by owner sphere (:func:`dem.contacts.pair_forces`, a chunk of owners per
+  thread, the CPU's) or by list slot (:func:`dem.contacts.pair_forces_slot`, one thread
+  per slot, CUDA's): :func:`default_pair_threads`;
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
 - :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
   use a one-pass variant that relies on it (the neighbour list's count-and-fill);
