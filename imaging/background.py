@@ -49,13 +49,16 @@ import numpy as np
 from scipy import ndimage
 
 from imaging.io import as_float, to_uint8
-from imaging.texture import floor_material, floor_texture
+from imaging.texture import COLOUR_ROUTE, TEXTURE_ROUTE, floor_material_and_route, floor_texture
 
 log = logging.getLogger(__name__)
 
 #: The replacement colour, 8-bit RGB.
 GREEN = (0, 255, 0)
 METHODS = ("auto", "exact", "key", "plate", "texture", "grabcut")
+#: The resolved methods (``background_method``) that found the material on the floor without plate
+#: or screen: method ``"texture"`` by texture, or by colour where the floor was too smooth for it.
+FLOOR_METHODS = (TEXTURE_ROUTE, COLOUR_ROUTE)
 #: Default tolerances per method (chromaticity distance for "key", RGB distance for "plate").
 DEFAULT_TOLERANCE = {"key": 0.25, "plate": 0.12}
 _GRABCUT_MAX_SIDE = 900
@@ -113,6 +116,36 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
     >>> int(background_mask(img, method="exact").sum())
     8
     """
+    return resolved_background_mask(image, method=method, key_colour=key_colour, tolerance=tolerance, plate=plate,
+                                    grabcut_iterations=grabcut_iterations)[0]
+
+
+def resolved_background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None,
+                             grabcut_iterations=5):
+    """:func:`background_mask` with the method that made it.
+
+    Takes the same arguments as :func:`background_mask`.
+
+    Returns
+    -------
+    mask : ndarray of bool, shape (H, W)
+        True for background.
+    method : str
+        The method used: ``"auto"`` resolved (see :func:`choose_method`), and ``"texture"``
+        resolved to the route that found the bed (:func:`imaging.texture.floor_material_and_route`):
+        ``"texture"``, or ``"colour"`` where the floor rows were too smooth for the texture
+        threshold and the bed was found by colour. The methods of :data:`FLOOR_METHODS`
+        found the material on the floor without plate or screen.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.background import resolved_background_mask
+    >>> img = np.zeros((4, 4, 3), np.uint8); img[:] = (0, 255, 0); img[2:] = 200
+    >>> mask, method = resolved_background_mask(img)
+    >>> int(mask.sum()), method
+    (8, 'key')
+    """
     if method not in METHODS:
         raise ValueError(f"unknown background method {method!r}; allowed: {', '.join(METHODS)}")
     rgb = as_float(image)
@@ -122,16 +155,17 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
             key_colour = tuple(255 * np.median(rgb[_green_dominance(rgb) > 0.4], axis=0))
         log.debug("background method auto -> %s (key colour %s)", method, key_colour)
     if method == "exact":
-        return (rgb[..., 0] == 0) & (rgb[..., 1] == 1) & (rgb[..., 2] == 0)
+        return (rgb[..., 0] == 0) & (rgb[..., 1] == 1) & (rgb[..., 2] == 0), method
     if method == "key":
-        return _key(rgb, key_colour, DEFAULT_TOLERANCE["key"] if tolerance is None else tolerance)
+        return _key(rgb, key_colour, DEFAULT_TOLERANCE["key"] if tolerance is None else tolerance), method
     if method == "plate":
         if plate is None:
             raise ValueError("background method 'plate' needs a plate image (plate=...)")
-        return _plate(rgb, plate, DEFAULT_TOLERANCE["plate"] if tolerance is None else tolerance)
+        return _plate(rgb, plate, DEFAULT_TOLERANCE["plate"] if tolerance is None else tolerance), method
     if method == "texture":
-        return ~floor_material(rgb)
-    return _grabcut(image, grabcut_iterations)
+        material, route = floor_material_and_route(rgb)
+        return ~material, route
+    return _grabcut(image, grabcut_iterations), method
 
 
 def replace_background(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None, grabcut_iterations=5):
@@ -152,6 +186,19 @@ def replace_background(image, *, method="auto", key_colour=GREEN, tolerance=None
         image, method=method, key_colour=key_colour, tolerance=tolerance, plate=plate,
         grabcut_iterations=grabcut_iterations,
     )
+    return with_green_background(image, mask)
+
+
+def with_green_background(image, mask):
+    """A copy of ``image`` with the pixels of ``mask`` set to pure green in its dtype.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.background import with_green_background
+    >>> with_green_background(np.full((1, 2, 3), 200, np.uint8), np.array([[True, False]])).tolist()
+    [[[0, 255, 0], [200, 200, 200]]]
+    """
     image = np.asarray(image)
     out = image.copy()
     top = {np.dtype(np.uint8): 255, np.dtype(np.uint16): 65535}.get(image.dtype, 1.0)

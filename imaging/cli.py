@@ -12,6 +12,7 @@ the plate for ``--background auto|plate``.
 from __future__ import annotations
 
 import logging
+from collections import Counter
 from pathlib import Path
 
 import click
@@ -248,7 +249,7 @@ def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
     run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background, overwrite)
     if grain_mm is not None and run.mm_per_px is None:
         raise click.UsageError("--grain-mm needs the pixel scale (--mm-per-px or --scale-points)")
-    rows = []
+    rows, methods = [], Counter()
     for path, image, error in run.each("aor"):
         result = None
         if error is None:
@@ -257,12 +258,13 @@ def aor(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
                 key_colour=key_colour, tolerance=tolerance, threshold=threshold, mm_per_px=run.mm_per_px,
                 grain_mm=grain_mm))
         rows.append(aor_row(path.name, result, error))
+        methods.update([] if result is None else [result.background_method])
         if result is not None and overlay:
             write_image(run.out / f"{path.stem}_aor.png", draw_aor(image, result, roi=run.roi))
     write_csv(run.out / "aor.csv", rows, AOR_COLUMNS)
     settings = {"command": "aor", "kind": kind, "band": list(band), "background": background, "grain_mm": grain_mm,
                 "roi": None if run.roi is None else run.roi.as_text(), "mm_per_px": run.mm_per_px,
-                "plate": None if run.plate_path is None else run.plate_path.name}
+                "plate": None if run.plate_path is None else run.plate_path.name, "background_methods": dict(methods)}
     write_summary(run.out / "summary.json", folder_summary(rows, AOR_METRICS, settings=settings))
     _report(rows, run.out)
 
@@ -286,7 +288,7 @@ def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
     if mm_per_px is None and scale_points is None:
         raise click.UsageError("rsd needs the pixel scale: give --mm-per-px or --scale-points")
     run = _Run(folder, out, mm_per_px, scale_points, roi, roi_mm, plate, verbose, background, overwrite)
-    rows = []
+    rows, methods = [], Counter()
     for path, image, error in run.each("rsd"):
         result = None
         if error is None:
@@ -295,12 +297,14 @@ def rsd(folder, out, mm_per_px, scale_points, roi, roi_mm, background, plate, ke
                 min_occupancy=min_occupancy, background=background, plate=run.plate, key_colour=key_colour,
                 tolerance=tolerance, threshold=threshold, ddof=ddof))
         rows.append(rsd_row(path.name, result, error))
+        methods.update([] if result is None else [result.background_method])
         if result is not None and overlay:
             write_image(run.out / f"{path.stem}_tiles.png", draw_tiles(image, result, roi=run.roi))
     write_csv(run.out / "rsd.csv", rows, RSD_COLUMNS)
     settings = {"command": "rsd", "tile_mm": tile_mm, "min_occupancy": min_occupancy, "origin_mm": list(origin_mm),
                 "ddof": ddof, "background": background, "roi": None if run.roi is None else run.roi.as_text(),
-                "mm_per_px": run.mm_per_px, "plate": None if run.plate_path is None else run.plate_path.name}
+                "mm_per_px": run.mm_per_px, "plate": None if run.plate_path is None else run.plate_path.name,
+                "background_methods": dict(methods)}
     write_summary(run.out / "summary.json", folder_summary(rows, RSD_METRICS, settings=settings))
     _report(rows, run.out)
 

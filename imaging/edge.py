@@ -67,7 +67,9 @@ class AorResult:
     ``status`` is ``"ok"`` or ``"suspect"`` (then ``reasons`` says why; see
     :mod:`imaging.quality`). :func:`imaging.measure_aor` records how it measured:
     ``roi``, ``mm_per_px``, ``background`` (the mode asked for), ``background_method``
-    (what it resolved to), ``working_scale`` (see :mod:`imaging.resolution`) and
+    (what it resolved to: ``"exact"``, ``"key"``, ``"plate"``, ``"grabcut"``, or for
+    ``"texture"`` the route that found the bed, ``"texture"`` or ``"colour"``; see
+    :func:`imaging.background.resolved_background_mask`), ``working_scale`` (see :mod:`imaging.resolution`) and
     ``outline``, the material mask's outline as (N, 2) arrays of (x, y) full-image pixels.
     ``dropped_columns`` counts the edge columns left out of a heap's fit because they rose
     above its flanks' lines (an object on or behind the apex; see :func:`imaging.measure_aor`).

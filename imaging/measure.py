@@ -15,7 +15,8 @@ from dataclasses import replace
 import cv2
 import numpy as np
 
-from imaging.background import GREEN, METHODS, choose_method, replace_background
+from imaging.background import (FLOOR_METHODS, GREEN, METHODS, replace_background, resolved_background_mask,
+                                with_green_background)
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
 from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, border_shift_pixels, labelling_noise_variance, mixing_indices
@@ -50,9 +51,9 @@ class _Segmented:
         self.work = reduce(self.part, shape)
         work_plate = None if plate_part is None else reduce(plate_part, shape)
         self.scale = shape[1] / self.shape[1]
-        self.method = choose_method(self.work, plate=work_plate) if background == "auto" else background
-        self.green = replace_background(self.work, method=background, plate=work_plate, key_colour=key_colour,
-                                        tolerance=tolerance)
+        mask, self.method = resolved_background_mask(self.work, method=background, plate=work_plate,
+                                                     key_colour=key_colour, tolerance=tolerance)
+        self.green = with_green_background(self.work, mask)
         self.material = material_of(self.green, threshold=threshold, min_size=round(min_size * self.scale**2))
         if background != "exact":
             self.material = floor_components(self.material)
@@ -127,10 +128,10 @@ ROOF_REFIT_MIN_CONTRAST = 0.3
 
 
 def _outline_trusted(seg):
-    """False when the outline came from texture alone along pellets near the background's
-    colour: outline contrast (:func:`imaging.quality.outline_contrast`) below
+    """False when the outline was found on the floor without plate or screen along pellets near
+    the background's colour: outline contrast (:func:`imaging.quality.outline_contrast`) below
     :data:`ROOF_REFIT_MIN_CONTRAST`."""
-    if seg.method != "texture":
+    if seg.method not in FLOOR_METHODS:
         return True
     labels = segment_mixture(seg.green, material=seg.material)
     return outline_contrast(seg.work, labels) >= ROOF_REFIT_MIN_CONTRAST
@@ -334,7 +335,7 @@ def measure_rsd(image, *, mm_per_px, roi=None, tile_mm=DEFAULT_TILE_MM, origin_m
     result: RsdResult = mixing_indices(tiles.shifted(x0, y0), ddof=ddof, particles_per_tile=particles_per_tile,
                                        noise_var=noise_var)
     reasons = material_reasons(labels != BACKGROUND)
-    if seg.method == "texture":
+    if seg.method in FLOOR_METHODS:
         reasons += outline_reasons(seg.work, work_labels)
     if seg.method != "exact":
         reasons += blur_reasons(edge_spread_px(luma(seg.green), work_labels == PELLET, work_labels == SINTER,

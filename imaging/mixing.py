@@ -271,7 +271,8 @@ class RsdResult:
 
     ``status`` is ``"ok"`` or ``"suspect"`` (``reasons`` says why). :func:`imaging.measure_rsd`
     records how it measured: ``roi``, ``mm_per_px``, ``tile_mm``, ``origin_mm``,
-    ``background`` (asked for), ``background_method`` (resolved), ``working_scale`` and
+    ``background`` (asked for), ``background_method`` (resolved, ``"colour"`` where a bed
+    without plate or screen was found by colour; see :class:`imaging.AorResult`), ``working_scale`` and
     the material ``outline`` (see :class:`imaging.AorResult`). ``labelling_noise_sd`` is
     the square root of the labelling-noise variance subtracted from the between-tile
     variance of both RSDs (see :func:`labelling_noise_variance`; 0 for a screenshot);

@@ -34,6 +34,8 @@ colour: texture 0.010-0.015 against a wall's 0.004) is found by colour instead
 (:func:`material_by_colour`): the background is grown from the ROI's top rows over the
 pixels of its local colour, the material is what it leaves on the floor, and that must be
 textured (more than the background) and the background mostly one smooth surface.
+Which of the two routes found the bed is returned by :func:`floor_material_and_route`
+and recorded as a result's ``background_method`` (``"texture"`` or ``"colour"``).
 
 Holes enclosed by the material are filled: the scene cannot be seen through a bed, and
 dark gaps between particles are a matter for :func:`imaging.segment.segment_mixture`.
@@ -53,6 +55,10 @@ from imaging.io import as_float
 
 log = logging.getLogger(__name__)
 
+#: The routes of :func:`floor_material_and_route`, recorded as a result's ``background_method``:
+#: the bed found by its texture, or (floor rows too smooth) by colour (:func:`material_by_colour`).
+TEXTURE_ROUTE = "texture"
+COLOUR_ROUTE = "colour"
 #: Gaussian window (sigma, px at working resolution) of the local texture measure.
 TEXTURE_SIGMA_PX = 3.0
 #: Floor rows whose texture is below this (colour std in [0, 1]) hold no granular material.
@@ -272,18 +278,53 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
     >>> bool((mask != (sample.labels > 0)).mean() < 0.01)
     True
     """
+    return floor_material_and_route(image, sigma=sigma, tolerance=tolerance)[0]
+
+
+def floor_material_and_route(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE):
+    """:func:`floor_material`'s mask and the route that found it.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB photo of the region of interest, the material standing on its bottom rows.
+    sigma, tolerance : float
+        As for :func:`floor_material`.
+
+    Returns
+    -------
+    material : ndarray of bool, shape (H, W)
+        True for material.
+    route : {"texture", "colour"}
+        :data:`TEXTURE_ROUTE` where the floor rows were textured enough for the texture
+        threshold, :data:`COLOUR_ROUTE` where they were not and :func:`material_by_colour`
+        found the bed (a bed of sinter on a smooth board or wall).
+
+    Raises
+    ------
+    NoMaterialError
+        As :func:`floor_material`.
+
+    Examples
+    --------
+    >>> from imaging.synthetic import photo_like, slope_image
+    >>> sample = slope_image(angle_deg=33.0, material="sinter", seed=4)
+    >>> photo = photo_like(sample, background="board", jpeg_quality=75, gaps=True, seed=5)
+    >>> floor_material_and_route(photo.image)[1]
+    'colour'
+    """
     rgb = as_float(image)
     energy = texture_energy(rgb, sigma=sigma)  # once, for the texture route and the colour route alike
     try:
         energy, floor, smooth = floor_texture(rgb, sigma=sigma, energy=energy)
     except NoMaterialError as untextured:
-        return material_by_colour(rgb, untextured=untextured, sigma=sigma, energy=energy)
+        return material_by_colour(rgb, untextured=untextured, sigma=sigma, energy=energy), COLOUR_ROUTE
     seed_rows = _seed_rows(rgb.shape[0])
     threshold = float(np.sqrt(floor * max(smooth, 0.25 * MIN_TEXTURE)))
     coarse = _floor_connected(energy > threshold, seed_rows)
     if not coarse.any():
         raise NoMaterialError("no textured region reaches the floor of the ROI")
-    return _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows)
+    return _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows), TEXTURE_ROUTE
 
 
 def _refine_by_colour(rgb, coarse, sigma, tolerance, seed_rows):

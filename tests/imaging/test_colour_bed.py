@@ -2,10 +2,14 @@
 (:func:`imaging.texture.material_by_colour`), on generated photos with exact truth, and its
 two gates (a textured bed, one smooth background) in both directions."""
 
+import json
+
 import numpy as np
 import pytest
+from click.testing import CliRunner
 
-from imaging import NoMaterialError, measure_aor
+from imaging import NoMaterialError, measure_aor, write_image
+from imaging.cli import main
 from imaging.synthetic import photo_like, slope_image
 from imaging.texture import material_by_colour
 
@@ -21,7 +25,8 @@ def test_pure_sinter_ledge_on_a_grey_board_is_measured_within_1_degree_without_p
     sample, photo = _sinter_ledge("board")
     result = measure_aor(photo.image)
     assert result.status == "ok", result.reasons
-    assert result.background_method == "texture"
+    assert result.background_method == "colour"  # the route that found the bed, not only the method asked
+    assert result.settings()["background_method"] == "colour"
     assert abs(result.aor_deg - sample.truth["aor_deg"]) < 1.0
 
 
@@ -95,3 +100,23 @@ def test_a_24_megapixel_sinter_photo_is_measured_within_1_degree_in_under_10_sec
     assert time.perf_counter() - start < 10.0
     assert result.status == "ok", result.reasons
     assert abs(result.aor_deg - sample.truth["aor_deg"]) < 1.0
+
+
+def test_the_summary_says_which_route_found_each_bed(tmp_path):
+    # a pure-sinter ledge (found by colour) and a mixture ledge (found by texture), both on the board
+    sinter, sinter_photo = _sinter_ledge("board")
+    mixture = slope_image(angle_deg=28.0, material="mixture", seed=6)
+    mixture_photo = photo_like(mixture, background="board", objects=("crest", "toe"), jpeg_quality=75, gaps=True,
+                               seed=7)
+    folder = tmp_path / "rig"
+    folder.mkdir()
+    write_image(folder / "sinter.png", sinter_photo.image)
+    write_image(folder / "mixture.png", mixture_photo.image)
+    result = CliRunner().invoke(main, ["aor", str(folder), "--out", str(tmp_path / "out")])
+    assert result.exit_code == 0, result.output
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["settings"]["background"] == "auto"
+    assert summary["settings"]["background_methods"] == {"colour": 1, "texture": 1}
+    assert summary["measured"] == 2
+    mean = (sinter.truth["aor_deg"] + 28.0) / 2
+    assert abs(summary["metrics"]["aor_deg"]["mean"] - mean) < 1.0
