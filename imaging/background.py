@@ -22,7 +22,8 @@ Methods (``method=``):
     light, labels or tools on the wall): the material is the textured region that rests
     on the ROI's bottom rows; texture and colour together, see :mod:`imaging.texture`
     (a bed too smooth for the texture threshold, such as sinter, is found as what a
-    background grown by colour from the ROI's top rows leaves on the floor).
+    background grown by colour from the ROI's top rows leaves on the floor; a result then
+    records ``background_method`` ``"colour"``, see :func:`resolved_background_mask`).
     The recommended method when no plate exists.
 ``"grabcut"``
     OpenCV's GrabCut for a cluttered background when no plate exists, seeded by the
@@ -124,7 +125,10 @@ def resolved_background_mask(image, *, method="auto", key_colour=GREEN, toleranc
                              grabcut_iterations=5):
     """:func:`background_mask` with the method that made it.
 
-    Takes the same arguments as :func:`background_mask`.
+    Parameters
+    ----------
+    image, method, key_colour, tolerance, plate, grabcut_iterations
+        As for :func:`background_mask`.
 
     Returns
     -------
@@ -191,6 +195,19 @@ def replace_background(image, *, method="auto", key_colour=GREEN, tolerance=None
 
 def with_green_background(image, mask):
     """A copy of ``image`` with the pixels of ``mask`` set to pure green in its dtype.
+
+    Parameters
+    ----------
+    image : ndarray, shape (H, W, 3)
+        RGB image (uint8, uint16 or float in [0, 1]).
+    mask : ndarray of bool, shape (H, W)
+        The background pixels.
+
+    Returns
+    -------
+    ndarray
+        The copy; green is (0, 255, 0) in 8-bit images, (0, 65535, 0) in 16-bit and (0, 1, 0)
+        in float images.
 
     Examples
     --------
