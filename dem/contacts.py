@@ -318,6 +318,11 @@ def wall_poses(wa: Walls, ctl: Prescribed, clock: wp.array(dtype=wp.int32), offs
     k = wp.tid()
     step = clock[0] + offset
     d, v, angle, om, path = _wall_motion(wa, k, _local_time(ctl, k, step, dt))
+    if ctl.wall_held[k] != 0:
+        # a held motion rests at its pose of time 0: no surface velocity (the schedules' rates
+        # at time 0 are those it will start with, which would drag what touches the wall)
+        v = vec3(real(0.0), real(0.0), real(0.0))
+        om = real(0.0)
     ax = wa.axis[k]
     wa.disp[k] = d
     wa.rot[k] = wp.quat_from_axis_angle(ax, angle)

@@ -285,6 +285,27 @@ def test_turntable_rolls_the_sphere_at_two_sevenths(device):
     assert max(slip) < 1e-3 * omega * rho
 
 
+def test_held_turntable_rests_until_started(device):
+    """A sphere resting on a held turntable (the turntable above) stays at rest: a held
+    motion rests at its t = 0 pose with no surface velocity (before the fix its first rate
+    was reported while held, and friction spun a sphere on a held bin bucket's wall as on a
+    drum); once started, the table drags it at the table's surface speed."""
+    omega, rho, r = 2.0, 0.05, 0.01
+    b, p, s = builder((0.0, 0.0, -G), mu=1.0, mu_r=0.0, e=0.5)
+    w = b.add_world()
+    b.add_sphere(w, (rho, 0.0, r), r, p)
+    table = Motion(rotation=[(0.0, omega)], pivot=(0.0, 0.0, 0.0), axis=(0.0, 0.0, 1.0), held=True)
+    plane = b.add_plane(w, (0.0, 0.0, 0.0), (0.0, 0.0, 1.0), s, motion=table)
+    sim = Simulation(*b.finalize(device))
+    sim.advance(int(0.2 / sim.dt))
+    assert np.all(sim.model.walls.vel.numpy() == 0.0) and np.all(sim.model.walls.omega.numpy() == 0.0)
+    v = sim.state.velocities()[0]
+    assert np.linalg.norm(v[:2]) < 1e-9  # at rest on the held table (it settled vertically only)
+    sim.start_motion(plane)
+    sim.advance(int(0.05 / sim.dt))
+    assert np.linalg.norm(sim.state.velocities()[0][:2]) > 0.5 * (2.0 / 7.0) * omega * rho  # dragged once started
+
+
 def test_open_box_faces_let_spheres_out(device):
     """World k: a box with face k open. Without gravity one sphere moves towards the
     open face and one towards the opposite, closed face. The first never touches a wall
