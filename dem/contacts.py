@@ -48,15 +48,16 @@ class NearRecords:
 
 
 @wp.func(inline=True)  # see the module docstring: the engine's structs are not copied per call
-def _pair_overlap(kin: Kinematics, sp: Spheres, i: int, j: int):
-    """Whether listed spheres i and j touch (1; 0 when apart or a body is out of the run: it
-    exerts nothing and keeps no history), their centres' difference, distance and overlap."""
-    d = kin.sphere_x[i] - kin.sphere_x[j]
+def _pair_overlap(kin: Kinematics, sp: Spheres, i: int, j: int, x_i: vec3, r_i: real, x_j: vec3, r_j: real):
+    """Whether listed spheres i and j (centres x, radii r, read once by the caller) touch (1; 0
+    when apart or a body is out of the run: it exerts nothing and keeps no history), their
+    centres' difference, distance and overlap."""
+    d = x_i - x_j
     # most listed pairs are apart: tell them by the squared distance, without the square
     # root, where that is certain (ROUND_MARGIN dwarfs the round-off of both sides; the
     # exact test below decides the rest, so no decision changes)
     d2 = wp.dot(d, d)
-    r_ij = sp.radius[i] + sp.radius[j]
+    r_ij = r_i + r_j
     touch = int(0)
     dist = real(0.0)
     delta = real(0.0)
@@ -73,20 +74,20 @@ def _pair_overlap(kin: Kinematics, sp: Spheres, i: int, j: int):
 
 
 @wp.func(inline=True)
-def _pair_load(kin: Kinematics, sp: Spheres, pp: PairParams, k: int, i: int, j: int, d: vec3, dist: real,
-               delta: real, X_i: vec3, v_bi: vec3, w_bi: vec3, mat_i: int, row: int, r_star: wp.array(dtype=real),
+def _pair_load(kin: Kinematics, sp: Spheres, pp: PairParams, k: int, j: int, x_i: vec3, r_i: real, x_j: vec3,
+               r_j: real, d: vec3, dist: real, delta: real, X_i: vec3, v_bi: vec3, w_bi: vec3, mat_i: int, row: int, r_star: wp.array(dtype=real),
                m_star: wp.array(dtype=real), i_star: wp.array(dtype=real), xi_in: wp.array(dtype=vec3),
                mr_in: wp.array(dtype=vec3), dt: real, opt: ContactOptions):
-    """The force and rolling torque of touching slot k (owner i, whose body is at X_i with
-    velocity v_bi and spin w_bi; partner j), the new tangential and rolling history, and both
-    contact arms from the bodies' centres."""
+    """The force and rolling torque of touching slot k (owner at x_i, whose body is at X_i with
+    velocity v_bi and spin w_bi; partner j at x_j), the new tangential and rolling history, and
+    both contact arms from the bodies' centres."""
     M = pp.n_materials
     n = d / dist
-    c_i = sp.radius[i] - real(0.5) * delta
-    c_j = sp.radius[j] - real(0.5) * delta
-    arm_i = (kin.sphere_x[i] - c_i * n) - X_i
+    c_i = r_i - real(0.5) * delta
+    c_j = r_j - real(0.5) * delta
+    arm_i = (x_i - c_i * n) - X_i
     bj = sp.body[j]
-    arm_j = (kin.sphere_x[j] + c_j * n) - kin.body_x[bj]
+    arm_j = (x_j + c_j * n) - kin.body_x[bj]
     w_bj = kin.body_w[bj]
     v_rel = (v_bi + wp.cross(w_bi, arm_i)) - (kin.body_v[bj] + wp.cross(w_bj, arm_j))
     mat_j = sp.material[j]
@@ -159,7 +160,11 @@ def pair_forces(
                 mr_out[k] = mr_in[k]
                 continue
         j = nbr[k]
-        touch, d, dist, delta = _pair_overlap(kin, sp, i, j)
+        x_i = kin.sphere_x[i]
+        r_i = sp.radius[i]
+        x_j = kin.sphere_x[j]
+        r_j = sp.radius[j]
+        touch, d, dist, delta = _pair_overlap(kin, sp, i, j, x_i, r_i, x_j, r_j)
         if touch == 0:
             xi_out[k] = zero
             mr_out[k] = zero
@@ -177,9 +182,9 @@ def pair_forces(
             w_bi = kin.body_w[b_cur]
             mat_i = sp.material[i]
             row = (sp.world[i] * M + mat_i) * M
-        f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, i, j, d, dist, delta, X_i, v_bi, w_bi,
-                                                            mat_i, row, r_star, m_star, i_star, xi_in, mr_in, dt,
-                                                            opt)
+        f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, j, x_i, r_i, x_j, r_j, d, dist, delta,
+                                                            X_i, v_bi, w_bi, mat_i, row, r_star, m_star, i_star,
+                                                            xi_in, mr_in, dt, opt)
         xi_out[k] = xi_new
         mr_out[k] = mr_new
         f_sum += f
@@ -230,7 +235,11 @@ def pair_forces_slot(
             mr_out[k] = mr_in[k]
             return
     j = nbr[k]
-    touch, d, dist, delta = _pair_overlap(kin, sp, i, j)
+    x_i = kin.sphere_x[i]
+    r_i = sp.radius[i]
+    x_j = kin.sphere_x[j]
+    r_j = sp.radius[j]
+    touch, d, dist, delta = _pair_overlap(kin, sp, i, j, x_i, r_i, x_j, r_j)
     zero = vec3(real(0.0), real(0.0), real(0.0))
     if touch == 0:
         xi_out[k] = zero
@@ -239,8 +248,8 @@ def pair_forces_slot(
     M = pp.n_materials
     bi = sp.body[i]
     mat_i = sp.material[i]
-    f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, i, j, d, dist, delta, kin.body_x[bi],
-                                                        kin.body_v[bi], kin.body_w[bi], mat_i,
+    f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, j, x_i, r_i, x_j, r_j, d, dist, delta,
+                                                        kin.body_x[bi], kin.body_v[bi], kin.body_w[bi], mat_i,
                                                         (sp.world[i] * M + mat_i) * M, r_star, m_star, i_star,
                                                         xi_in, mr_in, dt, opt)
     xi_out[k] = xi_new
