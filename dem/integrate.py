@@ -111,12 +111,14 @@ def advance_bodies(
     n_bodies: int, chunk: int,
 ):
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
-    drift by dt, place the spheres, remove bodies outside their world's domain and
-    record the lowest non-finite body. Bodies tid*chunk ... (chunks amortise the
-    CPU's per-thread cost). Bodies out of the run and bodies of frozen worlds are copied.
-    Every sphere placed (or copied) is checked against ``x_ref``, its position at the last
-    neighbour-list build: one that moved more than ``half_skin`` sets ``flags[FLAG_REBUILD]``
-    (:func:`dem.collision.moved_beyond`; no pass over the spheres of its own).
+    drift by dt, place the spheres, remove bodies outside their world's domain (no new
+    lists for that: the contact kernels skip bodies out of the run, as after
+    :meth:`dem.solver.Solver.refresh_loads`) and record the lowest non-finite body.
+    Bodies tid*chunk ... (chunks amortise the CPU's per-thread cost). Bodies out of the
+    run and bodies of frozen worlds are copied. Every sphere placed (or copied) is checked
+    against ``x_ref``, its position at the last neighbour-list build: one that moved more
+    than ``half_skin`` sets ``flags[FLAG_REBUILD]`` (:func:`dem.collision.moved_beyond`; no
+    pass over the spheres of its own).
 
     Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
     body's position (no rotation of an offset), w = L / I, and the orientation is advanced
@@ -175,7 +177,6 @@ def advance_bodies(
             active = 0
             wp.atomic_add(removed, world, 1)
             flags[FLAG_REMOVED] = 1
-            flags[FLAG_REBUILD] = 1
         out.body_active[b] = active
 
 

@@ -108,6 +108,31 @@ def test_bodies_leaving_the_domain_are_removed_counted_and_frozen(device):
     np.testing.assert_allclose(sim.state.positions()[world == 1, 2], z(n_out[1]), rtol=0, atol=1e-12)
     assert list(sim.state.removed_counts()) == [2, 3]  # counted once
 
+def test_a_body_leaving_the_domain_exerts_nothing_and_asks_for_no_new_lists(device):
+    """No gravity; two 2 mm grains move along +x at 0.1 m/s, 0.2 mm apart, towards the
+    domain's end at x = 10 mm. The leading one leaves it at step 250 and stays there; the
+    other runs into its place and passes on at exactly its speed (the list still holds the
+    pair: a 10 mm skin, so no grain moves half the skin and no list is built after the
+    first)."""
+    b, g, _, _ = _builder(gravity=(0.0, 0.0, 0.0))
+    w = b.add_world(domain_lo=(-1.0, -1.0, -1.0), domain_hi=(0.01, 1.0, 1.0))
+    r, v = 0.002, 0.1
+    b.add_sphere(w, (0.009 - 2 * r - 2e-4, 0.0, 0.0), r, g, velocity=(v, 0.0, 0.0))
+    b.add_sphere(w, (0.009, 0.0, 0.0), r, g, velocity=(v, 0.0, 0.0))
+    dt = 4e-5
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=dt, skin=0.01))
+    sim.advance(251)  # 0.009 + 251 dt v > 0.01
+    assert sim.state.active().tolist() == [True, False]
+    x_gone = sim.state.positions()[1, 0]
+    assert 0.01 < x_gone < 0.01 + 2 * dt * v
+    sim.advance(250)  # the trailing grain has gone 1.0 mm more: 0.8 mm into the removed one's place
+    x = sim.state.positions()[0, 0]
+    assert x - (x_gone - 2 * r) > 5e-4  # overlapping where the removed grain rests
+    assert sim.state.velocities()[0].tolist() == [v, 0.0, 0.0]  # no force at all
+    assert sim.state.positions()[1, 0] == x_gone
+    assert sim.solver.pairs.builds == 1 and sim.solver.pairs.counts.numpy().sum() == 1
+
+
 
 # ---------------------------------------------------------------------------- the time step
 def test_dt_above_the_rayleigh_limit_needs_force_dt(device):
