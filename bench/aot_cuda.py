@@ -7,6 +7,7 @@ as the sources, Warp's version and the precision are the same (the module hash c
 
     python bench/aot_cuda.py --out .wcache [--arch 90]
     SEGCAL_DEM_PRECISION=float32 python bench/aot_cuda.py --out .wcache   # the float32 build too
+    SEGCAL_DEM_MAX_REGISTERS=wall_forces=128 python bench/aot_cuda.py --out .wcache --modules dem.contacts
 
 `bench/gpu_run.sh` copies a carried `.wcache/` into its kernel cache before it starts.
 It also prints the compiler's resource report read from each CUBIN (registers and stack frame
@@ -77,6 +78,8 @@ def main() -> None:
     parser.add_argument("--arch", type=int, default=90, help="CUDA compute capability (90: H100/H200)")
     parser.add_argument("--block-dims", default="256,128",
                         help="threads per block to compile for (comma-separated; SolverOptions.block_dim)")
+    parser.add_argument("--modules", default=None,
+                        help="only these modules (comma-separated, e.g. dem.contacts: a variant of one module)")
     args = parser.parse_args()
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     wp.config.quiet = True
@@ -92,8 +95,9 @@ def main() -> None:
     block_dims = [int(v) for v in args.block_dims.split(",")]
     # the scan's tile kernel runs as one block of SCAN_CHUNKS threads: its module is loaded at that size too
     tiles = {"dem.launch": [SCAN_CHUNKS]}
+    only = None if args.modules is None else set(args.modules.split(","))
     for module in list(user_modules.values()):
-        if not module.kernels:
+        if not module.kernels or (only is not None and module.name not in only):
             continue
         default = module.options["block_dim"]
         for block_dim in block_dims + [b for b in tiles.get(module.name, []) if b not in block_dims]:

@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -85,6 +85,22 @@ if [ "$what" = ab ]; then
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_ab.log"
   timeout ${TT:-200} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
   tail -n 12 "$OUT/gpu_tests_cuda.log"
+fi
+# regs: register caps per kernel measured in one call (dem.launch.max_registers): for each of VARIANTS
+# (";"-separated values of SEGCAL_DEM_MAX_REGISTERS, "none" = no cap) the 1e6 box, the paper-scale
+# ledge of one world to the end and the 64-world ledge profiled after AFTER simulated s
+if [ "$what" = regs ]; then
+  IFS=';' read -ra variants <<< "${VARIANTS:-none}"
+  {
+    for v in "${variants[@]}"; do
+      echo "== SEGCAL_DEM_MAX_REGISTERS=$v"
+      export SEGCAL_DEM_MAX_REGISTERS="$v"
+      timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000}
+      timeout ${TR:-90} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch 1
+      timeout ${TP:-150} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch ${RIG_BATCH:-64} --profile-after ${AFTER:-1.0}
+    done
+    unset SEGCAL_DEM_MAX_REGISTERS
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_regs.log"
 fi
 # env: the machine's Python packages, and the screenshot-measuring rig tests with their files kept in $OUT/pt
 if [ "$what" = env ]; then

@@ -27,7 +27,7 @@ from stage_timer import StageTimer
 
 from dem.builder import ModelBuilder
 from dem.diagnostics import contact_counts, kinetic_energy
-from dem.launch import PAIR_THREADS
+from dem.launch import PAIR_THREADS, registers_tag
 from dem.materials import Interaction, Material
 from dem.precision import PRECISION
 from dem.simulation import Simulation
@@ -131,6 +131,7 @@ def main():
         f"ke={ke:.4g} rebuilds={sim.solver.pairs.builds} wall_s={wall:.2f} precision={PRECISION} block_dim={args.block_dim} "
         f"launch={launch}{'' if graph_steps is None else f' graph_steps={graph_steps}'} "
         f"sphere_orientation={args.sphere_orientation} pair_threads={sim.solver.pair_threads} "
+        f"max_registers={registers_tag()} "
         f"us_per_step={1e6 * wall / (args.steps - args.warmup):.1f} cpu_s={cpu:.2f} "
         f"cpu_psps={args.n * args.worlds * (args.steps - args.warmup) / cpu:.3g}"
     )

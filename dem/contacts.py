@@ -16,6 +16,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 from .contact_laws import ContactOptions, hertz_mindlin
+from .launch import max_registers
 from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
 from .precision import PRECISION, real, vec3
 from .state import MAX_WALL_CONTACTS
@@ -99,7 +100,7 @@ def _pair_load(kin: Kinematics, sp: Spheres, pp: PairParams, k: int, j: int, x_i
     return f, mroll, xi_new, mr_new, arm_i, arm_j
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=max_registers("pair_forces"))
 def pair_forces(
     kin: Kinematics,
     sp: Spheres,
@@ -197,7 +198,7 @@ def pair_forces(
         wp.atomic_add(loads.t, b_cur, t_sum)
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=max_registers("pair_forces_slot"))
 def pair_forces_slot(
     kin: Kinematics,
     sp: Spheres,
@@ -567,7 +568,7 @@ def wall_candidates(
     ncand[s] = n
 
 
-@wp.kernel
+@wp.kernel(cuda_max_registers=max_registers("wall_forces"))
 def wall_forces(
     kin: Kinematics, sp: Spheres, bo: Bodies, pp: PairParams, wa: Walls,
     hist_in: WallHistory, hist_out: WallHistory, dt: real, opt: ContactOptions, loads: Loads,

@@ -12,6 +12,7 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
   thread, the CPU's) or by list slot (:func:`dem.contacts.pair_forces_slot`, one thread
   per slot, CUDA's): :func:`default_pair_threads`;
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
+- registers per thread of the heaviest kernels on CUDA (:func:`max_registers`);
 - :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
   use a one-pass variant that relies on it (the neighbour list's count-and-fill);
 - launches are recorded once per argument tuple and replayed (see :class:`LaunchCache`);
@@ -35,6 +36,7 @@ then read on the host).
 """
 
 import logging
+import os
 
 import warp as wp
 
@@ -107,6 +109,55 @@ def default_pair_threads(device) -> str:
     CPU (a chunk of owner spheres per thread, each owner's loads summed before they are
     added: bitwise the same whatever the chunk)."""
     return "slot" if wp.get_device(device).is_cuda else "owner"
+
+
+# Registers per thread a CUDA kernel may use (``__maxnreg__``), by kernel name: fewer let more
+# blocks share a multiprocessor, at the cost of spills to local memory (bench/NOTES.md). The
+# environment variable SEGCAL_DEM_MAX_REGISTERS ("wall_forces=128,pair_forces_slot=96";
+# "none": no cap) replaces the table, for measuring; it is read once, at import. wall_forces
+# takes 220 registers in float64 (one 256-thread block per multiprocessor); at 128 (two blocks,
+# 392 bytes of spills) it took 95 instead of 117 us per step in the 64-world paper-scale ledge on
+# an H200 (session 23); a cap of 80 on pair_forces_slot (106) sped the loose 1e6 box by 10 % but
+# slowed the dense ledge by 5 %: not taken.
+MAX_REGISTERS: dict[str, int] = {"wall_forces": 128}
+CAPPED_KERNELS = ("pair_forces", "pair_forces_slot", "wall_forces")
+
+
+def parse_max_registers(text: str) -> dict[str, int]:
+    """A registers table from ``"kernel=n,kernel=n"`` (or ``"none"``, an empty table).
+
+    >>> parse_max_registers("wall_forces=128")
+    {'wall_forces': 128}
+    >>> parse_max_registers("wall_forces=12")
+    Traceback (most recent call last):
+    ...
+    ValueError: SEGCAL_DEM_MAX_REGISTERS: wall_forces=12 is not allowed; use kernel=n with kernel one of ('pair_forces', 'pair_forces_slot', 'wall_forces') and n an integer from 32 to 255
+    """
+    table: dict[str, int] = {}
+    if text.strip().lower() == "none":
+        return table
+    for item in text.split(","):
+        name, _, value = item.strip().partition("=")
+        if name not in CAPPED_KERNELS or not value.isdigit() or not 32 <= int(value) <= 255:
+            raise ValueError(f"SEGCAL_DEM_MAX_REGISTERS: {item.strip()} is not allowed; use kernel=n with kernel one "
+                             f"of {CAPPED_KERNELS} and n an integer from 32 to 255")
+        table[name] = int(value)
+    return table
+
+
+if "SEGCAL_DEM_MAX_REGISTERS" in os.environ:
+    MAX_REGISTERS = parse_max_registers(os.environ["SEGCAL_DEM_MAX_REGISTERS"])
+
+
+def registers_tag() -> str:
+    """The registers table as one word for benchmark lines ("none" or "wall_forces:128+...")."""
+    return "+".join(f"{k}:{v}" for k, v in sorted(MAX_REGISTERS.items())) or "none"
+
+
+def max_registers(kernel: str) -> int | None:
+    """Registers per thread allowed to ``kernel`` on CUDA (None: as many as the compiler
+    takes); the CPU build ignores it."""
+    return MAX_REGISTERS.get(kernel)
 
 
 def clears_in_begin_step(device) -> bool:

@@ -54,3 +54,34 @@ def test_cuda_block_size_leaves_the_trajectory_unchanged(device):
 def test_block_dim_outside_the_allowed_set_is_refused(bad):
     with pytest.raises(ValueError, match=rf"block_dim = {bad!r} is not allowed; use a multiple of 32 from 32 to 1024"):
         SolverOptions(block_dim=bad)
+
+
+def _resource_report():
+    """bench/aot_cuda.py's reader of a CUBIN's registers per kernel."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "bench" / "aot_cuda.py"
+    spec = importlib.util.spec_from_file_location("aot_cuda", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod.resource_report
+
+
+def test_register_caps_reach_the_cuda_build(tmp_path):
+    """dem.contacts compiled here for sm_90 (Warp's NVRTC needs no GPU): wall_forces, which
+    takes 220 registers uncapped in float64, stays within its cap (dem.launch.MAX_REGISTERS),
+    and the slot kernel, which has no cap, keeps its 106 (float64)."""
+    import warp as wp
+
+    import dem.contacts
+    from dem.launch import max_registers
+    from dem.precision import PRECISION
+
+    cap = max_registers("wall_forces")
+    assert cap == 128 and max_registers("pair_forces_slot") is None
+    paths = wp.compile_aot_module(dem.contacts, arch=90, module_dir=tmp_path, use_ptx=False)
+    regs = {name.rsplit("_", 1)[0]: r["regs"] for name, r in _resource_report()(paths[0]).items()}
+    assert 64 < regs["wall_forces"] <= cap
+    if PRECISION == "float64":
+        assert regs["pair_forces_slot"] > 96
