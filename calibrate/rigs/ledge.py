@@ -29,9 +29,14 @@ class LedgeRig(Rig):
         return SingleParams(material, sliding=0.5, rolling=0.3, seed=seed)
 
     def domain(self, cfg):
+        """The box and the pour above it. What leaves the box is taken out one largest grain
+        past the door's edge or half of one below the floor (it falls off the rig, into the lab's
+        tray): falling on, it would count as the bed still moving (a pellet at 1 m/s is 1.2e-4
+        J/kg of a paper-scale bed, above the settle threshold) and set the lists' rebuilds."""
         g = cfg.geometry
         z_in = g.height + g.drop_height
-        return (-g.length / 2 - 0.05, -g.width / 2 - 0.05, -0.05), (g.length / 2 + 0.3, g.width / 2 + 0.05, z_in + 0.5)
+        d = cfg.materials.materials[cfg.material].sieve.scaled(cfg.coarse).d_max
+        return (-g.length / 2 - 0.05, -g.width / 2 - 0.05, -0.5 * d), (g.length / 2 + d, g.width / 2 + 0.05, z_in + 0.5)
 
     def build_world(self, b, world, cfg, ids, rng):
         g = cfg.geometry

@@ -74,6 +74,16 @@ def test_ledge_pellets_aor_image_and_positions(device, tmp_path):
     # seven 40 mm grains long, and the two fits differ by its raggedness (2.06 deg for seed 1 once
     # the held door no longer dragged the pellets; paper scale: 0.1-1.2 deg, bench/NOTES.md)
     assert abs(res.kpis["aor"] - res.kpis["aor_positions"]) < 3.0
+    # what left through the door was taken out within one largest grain past its edge or half of
+    # one below the floor (where it rests, frozen): not after a fall
+    last = read_snapshot(tmp_path / "snapshots.h5")
+    g, cfg = res.details["geometry"], base_config(rig, coarse=3.0)
+    d_max = cfg.materials.materials["pellet"].sieve.scaled(3.0).d_max
+    x = last["body_x"][(last["body_active"] == 0) & (last["body_x"][:, 0] > g["length"] / 2)]
+    assert len(x) > 0.2 * mb["inserted"]
+    step = 2.0 * res.details["dt"]  # 2 m/s for one step
+    assert x[:, 0].max() < g["length"] / 2 + d_max + step and x[:, 2].min() > -0.5 * d_max - step
+    assert ((x[:, 0] > g["length"] / 2 + d_max) | (x[:, 2] < -0.5 * d_max)).all()
     doc = json.loads((tmp_path / "world_000" / "result.json").read_text())
     assert doc["rig"] == "ledge" and doc["kpis"] == pytest.approx(res.kpis, abs=1e-12)
     assert (tmp_path / "world_000" / "screenshot.png").exists()
