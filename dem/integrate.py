@@ -108,17 +108,19 @@ def advance_bodies(
     bo: Bodies, sp: Spheres, kin: Kinematics, loads: Loads, gravity: vec3, dt: real, kick: real, out: Kinematics,
     lo: wp.array(dtype=vec3), hi: wp.array(dtype=vec3), removed: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32),
     frozen: wp.array(dtype=wp.int32), x_ref: wp.array(dtype=vec3), half_skin: real, orient_spheres: int,
-    n_bodies: int, chunk: int,
+    run: wp.array(dtype=wp.int32), n_bodies: int, chunk: int,
 ):
     """Kick by ``kick`` (dt for symplectic Euler, dt/2 for the first half of velocity Verlet),
     drift by dt, place the spheres, remove bodies outside their world's domain (no new
     lists for that: the contact kernels skip bodies out of the run, as after
     :meth:`dem.solver.Solver.refresh_loads`) and record the lowest non-finite body.
     Bodies tid*chunk ... (chunks amortise the CPU's per-thread cost). Bodies out of the
-    run and bodies of frozen worlds are copied. Every sphere placed (or copied) is checked
-    against ``x_ref``, its position at the last neighbour-list build: one that moved more
-    than ``half_skin`` sets ``flags[FLAG_REBUILD]`` (:func:`dem.collision.moved_beyond`; no
-    pass over the spheres of its own).
+    run and bodies of frozen worlds are copied; after a run's first step (``run[COPY_PARKED]``)
+    only those whose output buffer marks their activity otherwise (a body removed in the step
+    before). Every sphere placed (or copied) is checked against ``x_ref``, its position at the
+    last neighbour-list build: one that moved more than ``half_skin`` sets
+    ``flags[FLAG_REBUILD]`` (:func:`dem.collision.moved_beyond`; no pass over the spheres of its
+    own).
 
     Single spheres (:func:`_single_sphere`) take a fast path: the sphere is placed at the
     body's position (no rotation of an offset), w = L / I, and the orientation is advanced
@@ -131,6 +133,8 @@ def advance_bodies(
         n_s = bo.sphere_count[b]
         world = bo.world[b]
         if kin.body_active[b] == 0 or frozen[world] != 0:
+            if run[COPY_PARKED] == 0 and out.body_active[b] == kin.body_active[b]:
+                continue  # both buffers hold it already (a removal reaches the other buffer the step after)
             out.body_x[b] = kin.body_x[b]
             out.body_q[b] = kin.body_q[b]
             out.body_v[b] = kin.body_v[b]
@@ -249,7 +253,12 @@ BAD_BODY = 4
 BAD_STEP = 5
 REMOVED_ANY = 6  # 1 if a body left its domain during the run
 BAD_WORLD = 7  # the world of BAD_BODY
-RUN_SLOTS = 8
+# 1 until the run's first step is committed: in that step the bodies out of the run and those of
+# frozen worlds are copied into the output state (between runs the host may have written either
+# buffer: a pour, a restored snapshot); after it both buffers hold them alike, and the copy is
+# skipped for a body whose output buffer already has its activity
+COPY_PARKED = 8
+RUN_SLOTS = 9
 STOP_NONE = 0
 STOP_DONE = 1  # TARGET reached
 STOP_BAD = 2  # a body became non-finite: the step was not taken (its output buffer is void)
@@ -294,6 +303,7 @@ def end_step(run: wp.array(dtype=wp.int32), flags: wp.array(dtype=wp.int32), nee
         return
     if flags[FLAG_REMOVED] != 0:
         run[REMOVED_ANY] = 1
+    run[COPY_PARKED] = 0
     c = run[CLOCK] + 1
     run[CLOCK] = c
     if c >= run[TARGET]:

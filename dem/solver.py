@@ -364,7 +364,7 @@ class Solver:
         else:
             L.launch(integrate.begin_step, max(self._flags.shape[0], m.n_worlds), begin)
         integ = [m.domain_lo, m.domain_hi, state_out.removed, self._flags, frozen, self.pairs.x_ref,
-                 0.5 * self.pairs.skin, 1 if m.sphere_orientation else 0]
+                 0.5 * self.pairs.skin, 1 if m.sphere_orientation else 0, self._run]
         # the step's last wall update asks for new lists if a wall may have gone half the skin by
         # the step after next (the next step evaluates wall contacts at t_out (euler) or t_out + dt
         # (verlet)); the flags it sets were reset by begin_step above
@@ -473,6 +473,7 @@ class Solver:
             r = self._run_host
             r[:] = 0
             r[RUN], r[CLOCK], r[TARGET], r[BAD_BODY] = 1, state.step, state.step + k, integrate.NO_BAD_BODY
+            r[integrate.COPY_PARKED] = 1  # the host may have written either buffer since the last run
             self._write_run(r)
             if graph:
                 self._cache.replay(g)

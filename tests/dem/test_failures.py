@@ -133,6 +133,26 @@ def test_a_body_leaving_the_domain_exerts_nothing_and_asks_for_no_new_lists(devi
     assert sim.solver.pairs.builds == 1 and sim.solver.pairs.counts.numpy().sum() == 1
 
 
+def test_a_removed_body_moved_by_the_host_stays_where_it_was_put(device):
+    """Bodies out of the run are copied between the state's two buffers only in a run's first
+    step: a removed grain that the host moves (an edited state) is at its new place after one,
+    two and three more steps, never back at the old one in the other buffer."""
+    b, g, _, _ = _builder(gravity=(0.0, 0.0, -9.81))
+    w = b.add_world(domain_lo=(-1.0, -1.0, 0.0), domain_hi=(1.0, 1.0, 1.0))
+    b.add_sphere(w, (0.0, 0.0, 0.001), 0.002, g, velocity=(0.0, 0.0, -1.0))
+    b.add_sphere(w, (0.1, 0.0, 0.5), 0.002, g)
+    sim = Simulation(*b.finalize(device), SolverOptions(dt=4e-5))
+    sim.advance(100)  # the first grain fell out at its 26th step; the other falls on
+    assert sim.state.active().tolist() == [False, True]
+    x = sim.state.kin.body_x.numpy()
+    x[0] = (0.5, 0.5, -0.5)
+    sim.state.kin.body_x.assign(x)
+    sim.solver.invalidate()
+    for _ in range(3):
+        sim.advance(1)
+        assert sim.state.positions()[0].tolist() == [0.5, 0.5, -0.5]
+
+
 
 # ---------------------------------------------------------------------------- the time step
 def test_dt_above_the_rayleigh_limit_needs_force_dt(device):
