@@ -256,7 +256,8 @@ BAD_WORLD = 7  # the world of BAD_BODY
 # 1 until the run's first step is committed: in that step the bodies out of the run and those of
 # frozen worlds are copied into the output state (between runs the host may have written either
 # buffer: a pour, a restored snapshot); after it both buffers hold them alike, and the copy is
-# skipped for a body whose output buffer already has its activity
+# skipped for a body whose output buffer already has its activity. Within a run only this kernel
+# changes a body's activity (a removal); frozen worlds and wall motions change between runs
 COPY_PARKED = 8
 RUN_SLOTS = 9
 STOP_NONE = 0
