@@ -17,6 +17,11 @@ from .pouring import Inlet, Pourer
 from .stages import Act, Pour, Settle
 
 
+def _largest_grain(cfg) -> float:
+    """Diameter (m) of the largest grain of the rig's material at its coarseness."""
+    return cfg.materials.materials[cfg.material].sieve.scaled(cfg.coarse).d_max
+
+
 class LedgeRig(Rig):
     name = "ledge"
     config_kind = "ledge"
@@ -35,7 +40,7 @@ class LedgeRig(Rig):
         J/kg of a paper-scale bed, above the settle threshold) and set the lists' rebuilds."""
         g = cfg.geometry
         z_in = g.height + g.drop_height
-        d = cfg.materials.materials[cfg.material].sieve.scaled(cfg.coarse).d_max
+        d = _largest_grain(cfg)
         return (-g.length / 2 - 0.05, -g.width / 2 - 0.05, -0.5 * d), (g.length / 2 + d, g.width / 2 + 0.05, z_in + 0.5)
 
     def build_world(self, b, world, cfg, ids, rng):
@@ -55,7 +60,7 @@ class LedgeRig(Rig):
         # headroom above the box: a grain resting on the fill at the back wall stands up to its size above
         # the rim (at coarse x3 the largest pellet is 48 mm, more than the image margin), and a
         # screenshot that cuts it off is `suspect` (the top edge on the ROI's border)
-        top = H + cfg.materials.materials[cfg.material].sieve.scaled(cfg.coarse).d_max
+        top = H + _largest_grain(cfg)
         cam = Camera.fit_box((-L / 2, -W / 2, 0.0), (L / 2, W / 2, top), view=(0.0, 1.0, 0.0), up=(0.0, 0.0, 1.0),
                              mm_per_px=default_mm_per_px(cfg, self.image_mm_per_px), margin=IMAGE_MARGIN)
         s_range = (-L / 2 + g.roi_margin, L / 2 - g.roi_margin)
