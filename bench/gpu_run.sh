@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|f32|prec|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -101,6 +101,25 @@ if [ "$what" = regs ]; then
     done
     unset SEGCAL_DEM_MAX_REGISTERS
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_regs.log"
+fi
+# f32: the paper-scale ledge in both precisions, 64 worlds and one world, each to its end, then the
+# cuda-parametrised tests; prec: bench/precision.py at paper scale (PREC_WORLDS worlds of RIGS, default
+# ledge,bin: the KPIs of float32 against float64's replicate spread, and each batch's wall time)
+if [ "$what" = f32 ]; then
+  {
+    for p in float64 float32; do
+      for k in ${RIG_BATCH:-64 1}; do
+        SEGCAL_DEM_PRECISION=$p timeout ${TR:-150} python3 bench/rigs.py -v --device cuda:0 --rigs ledge --batch $k \
+          | sed "s/^BENCH /BENCH precision=$p /"
+      done
+    done
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_f32.log"
+  timeout ${TT:-200} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
+  tail -n 12 "$OUT/gpu_tests_cuda.log"
+fi
+if [ "$what" = prec ]; then
+  timeout ${TR:-500} python3 bench/precision.py --device cuda:0 --coarse 1 --worlds ${PREC_WORLDS:-16} --rigs ${RIGS:-ledge,bin} \
+    2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_prec.log"
 fi
 # env: the machine's Python packages, and the screenshot-measuring rig tests with their files kept in $OUT/pt
 if [ "$what" = env ]; then

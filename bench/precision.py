@@ -20,6 +20,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numpy as np
 
@@ -35,9 +36,11 @@ def child(a):
     for name in a.rigs.split(","):
         rig = get_rig(name)
         cfg = capped(base_config(rig, None, a.coarse), a.cap)
+        t0 = time.perf_counter()
         res = drive(build_batch(rig, [rig.default_params(seed=1 + k) for k in range(a.worlds)], cfg, a.device))
         out[name] = {key: [r.kpis.get(key, float("nan")) for r in res] for key in rig.kpi_names}
         out[name]["status"] = [r.status for r in res]
+        out[name]["wall_s"] = time.perf_counter() - t0  # the build, its compile and the run
     print("RESULT " + json.dumps(out), flush=True)
 
 
@@ -63,8 +66,10 @@ def main():
             sys.exit(f"{precision} run failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
         runs[precision] = json.loads(line[-1][len("RESULT "):])
     for name in a.rigs.split(","):
+        print(f"BENCH case=precision-time rig={name} device={a.device} coarse={a.coarse:g} worlds={a.worlds} "
+              f"f64_wall_s={runs['float64'][name]['wall_s']:.1f} f32_wall_s={runs['float32'][name]['wall_s']:.1f}", flush=True)
         for key, v64 in runs["float64"][name].items():
-            if key == "status":
+            if key in ("status", "wall_s"):
                 continue
             x64, x32 = np.asarray(v64, float), np.asarray(runs["float32"][name][key], float)
             m64, m32 = np.nanmean(x64), np.nanmean(x32)

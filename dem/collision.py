@@ -127,6 +127,7 @@ def _search(
     sorted_w: wp.array(dtype=wp.int32),
     sorted_b: wp.array(dtype=wp.int32),
     fill: wp.int32,
+    by_cell: wp.int32,
     status: wp.array(dtype=wp.int32),
     cursor: wp.array(dtype=wp.int32),
     counts: wp.array(dtype=wp.int32),
@@ -148,11 +149,20 @@ def _search(
     (fill = APPEND: only where the threads run one after the other in order, as on the CPU;
     then the offsets equal the exclusive scan of the counts). Listing carries each pair's
     history over from the old list; FILL is skipped when the list would not fit
-    (status[TOTAL] > capacity of ``nbr``), APPEND writes only the slots that fit."""
+    (status[TOTAL] > capacity of ``nbr``), APPEND writes only the slots that fit.
+
+    With ``by_cell`` (COUNT and FILL) the threads take the owners in the sort's cell order
+    (owner ``sorted_idx[k]`` for thread position k) rather than in index order: neighbouring
+    threads then search the same cells (shared cache lines, loops of like length) and the
+    owners out of the run, sorted last, leave whole blocks idle. What each owner lists and
+    where (its scanned offset) does not depend on which thread lists it."""
     if fill == FILL and status[TOTAL] > nbr.shape[0]:
         return
     first = wp.tid() * chunk
-    for i in range(first, wp.min(first + chunk, n_spheres)):
+    for q in range(first, wp.min(first + chunk, n_spheres)):
+        i = q
+        if by_cell != 0:
+            i = sorted_idx[q]
         bi = sp.body[i]
         if kin.body_active[bi] == 0:
             if fill != FILL:
@@ -503,7 +513,7 @@ class PairList:
         m = self.model
         return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start,
                  self.values] + self._sorted()
-                + [fill, self.status, self._cursor, self.counts, self.offsets, self.nbr, self.owner, self._old_offsets,
+                + [fill, 0 if fill == APPEND else 1, self.status, self._cursor, self.counts, self.offsets, self.nbr, self.owner, self._old_offsets,
                    self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
 
