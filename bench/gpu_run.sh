@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|f32|prec|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|pt|f32|prec|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -101,6 +101,25 @@ if [ "$what" = regs ]; then
     done
     unset SEGCAL_DEM_MAX_REGISTERS
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_regs.log"
+fi
+# pt: the pair kernels' thread layouts (dem.launch.PAIR_THREADS) measured in one call, each of PAIR_THREADS
+# (default "slot gather") through SEGCAL_DEM_PAIR_THREADS: the 1e6 box, 512 worlds, the paper-scale ledge
+# of 64 worlds and of one to their ends; then the cuda-parametrised tests
+if [ "$what" = pt ]; then
+  {
+    for t in ${PAIR_THREADS:-slot gather}; do
+      echo "== SEGCAL_DEM_PAIR_THREADS=$t"
+      export SEGCAL_DEM_PAIR_THREADS=$t
+      timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000}
+      timeout ${TW:-60} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds 512 --steps ${STEPSW:-2000} --vary-friction
+      for k in ${RIG_BATCH:-64 1}; do
+        timeout ${TR:-130} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch $k | sed "s/^BENCH /BENCH pair_threads=$t /"
+      done
+    done
+    unset SEGCAL_DEM_PAIR_THREADS
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_pt.log"
+  timeout ${TT:-150} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
+  tail -n 12 "$OUT/gpu_tests_cuda.log"
 fi
 # f32: the paper-scale ledge in both precisions, 64 worlds and one world, each to its end, then the
 # cuda-parametrised tests; prec: bench/precision.py at paper scale (PREC_WORLDS worlds of RIGS, default

@@ -28,7 +28,7 @@ import warp as wp
 wp.set_module_options({"enable_backward": False})  # forward simulation only: no adjoint code
 
 
-from .layout import Bodies, Kinematics, Spheres
+from .layout import Bodies, Kinematics, SlotLoads, Spheres
 from .launch import LaunchCache
 from .precision import PRECISION, real, vec3
 
@@ -270,6 +270,20 @@ def _search(
 
 
 @wp.kernel
+def _partner_keys(nbr: wp.array(dtype=wp.int32), status: wp.array(dtype=wp.int32), n_spheres: wp.int32,
+                  keys: wp.array(dtype=wp.int32), values: wp.array(dtype=wp.int32)):
+    """Sort keys of the list's slots by partner (slots past the list's length: ``n_spheres``,
+    after every sphere), the slot as the value: sorted (stably), the values are each sphere's
+    slots as a partner, in slot order."""
+    k = wp.tid()
+    values[k] = k
+    if k < wp.min(status[TOTAL], nbr.shape[0]):
+        keys[k] = nbr[k]
+    else:
+        keys[k] = n_spheres
+
+
+@wp.kernel
 def _pair_constants(sp: Spheres, bo: Bodies, owner: wp.array(dtype=wp.int32), nbr: wp.array(dtype=wp.int32),
                     status: wp.array(dtype=wp.int32), r_star: wp.array(dtype=real), m_star: wp.array(dtype=real),
                     i_star: wp.array(dtype=real), n_slots: int, chunk: int):
@@ -382,10 +396,16 @@ class PairList:
         Initial number of partner slots; default one per sphere (grown on overflow).
     launcher : dem.launch.LaunchCache, optional
         Launches the kernels (the engine's launch policy); default a cache of its own.
+    by_partner : bool
+        Also list, at each build, every sphere's slots as a partner (``by_partner``, from
+        ``partner_start[s]`` to ``partner_start[s + 1]``, in slot order: a stable sort of the
+        slots by partner) and keep a :class:`dem.layout.SlotLoads` at the list's capacity
+        (``slot_loads``), for pair loads summed per sphere
+        (``SolverOptions(pair_threads="gather")``).
     """
 
     def __init__(self, model, skin: float, cell_size: float | None = None, capacity: int | None = None,
-                 launcher: LaunchCache | None = None):
+                 launcher: LaunchCache | None = None, by_partner: bool = False):
         self.model = model
         dev = model.device
         ns = model.n_spheres
@@ -414,6 +434,9 @@ class PairList:
         self.status = wp.zeros(2, dtype=wp.int32, device=dev)
         self._cursor = wp.zeros(1, dtype=wp.int32, device=dev)
         self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.by_partner_lists = bool(by_partner)
+        self.partner_start = wp.zeros(ns + 1, dtype=wp.int32, device=dev) if by_partner else None
+        self.by_partner = self._partner_sort_keys = self.slot_loads = None
         self.capacity = 0
         self.nbr = self._old_nbr = None
         self.owner = self.r_star = self.m_star = self.i_star = None
@@ -439,6 +462,13 @@ class PairList:
         self._old_nbr = grown(self._old_nbr, wp.int32)
         self._old_xi = grown(self._old_xi, vec3)
         self._old_mr = grown(self._old_mr, vec3)
+        if self.by_partner_lists:  # the radix sort takes arrays of twice the length it sorts
+            self.by_partner = wp.zeros(2 * capacity, dtype=wp.int32, device=dev)
+            self._partner_sort_keys = wp.zeros(2 * capacity, dtype=wp.int32, device=dev)
+            sl = SlotLoads()
+            sl.touch = wp.zeros(capacity, dtype=wp.int32, device=dev)
+            sl.f, sl.t_owner, sl.t_partner = (wp.zeros(capacity, dtype=vec3, device=dev) for _ in range(3))
+            self.slot_loads = sl
         self.capacity = capacity
 
     def reserve(self, capacity: int):
@@ -501,10 +531,17 @@ class PairList:
         return self.recover(state) if check else False
 
     def _constants(self):
-        """The listed pairs' constants (:func:`_pair_constants`), for the slots that fit."""
+        """The listed pairs' constants (:func:`_pair_constants`), for the slots that fit, and
+        with ``by_partner`` each sphere's slots as a partner."""
         m = self.model
-        self.launcher.chunked(_pair_constants, self.capacity, [m.spheres, m.bodies, self.owner, self.nbr, self.status,
-                                                               self.r_star, self.m_star, self.i_star])
+        L = self.launcher
+        L.chunked(_pair_constants, self.capacity, [m.spheres, m.bodies, self.owner, self.nbr, self.status,
+                                                   self.r_star, self.m_star, self.i_star])
+        if self.by_partner_lists:
+            ns, cap = m.n_spheres, self.capacity
+            L.launch(_partner_keys, cap, [self.nbr, self.status, ns, self._partner_sort_keys, self.by_partner])
+            wp.utils.radix_sort_pairs(self._partner_sort_keys, self.by_partner, cap)
+            L.launch(_slot_starts, cap, [self._partner_sort_keys, cap, ns, self.partner_start])
 
     def _sorted(self) -> list:
         return [self._sorted_x, self._sorted_r, self._sorted_w, self._sorted_b]

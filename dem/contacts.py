@@ -17,7 +17,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .contact_laws import ContactOptions, hertz_mindlin
 from .launch import max_registers
-from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, Spheres, WallHistory, Walls
+from .layout import Bodies, Kinematics, Loads, PairParams, Prescribed, SlotLoads, Spheres, WallHistory, Walls
 from .precision import PRECISION, real, vec3
 from .state import MAX_WALL_CONTACTS
 from .wall_geometry import (BOX, CYLINDER, EDGE_OR_VERTEX, FACE, MESH, PLANE, RECT, box_face, closest_on_disk,
@@ -198,6 +198,52 @@ def pair_forces(
         wp.atomic_add(loads.t, b_cur, t_sum)
 
 
+@wp.func(inline=True)
+def _slot_contact(kin: Kinematics, sp: Spheres, pp: PairParams, k: int, owner: wp.array(dtype=wp.int32),
+                  nbr: wp.array(dtype=wp.int32), r_star: wp.array(dtype=real), m_star: wp.array(dtype=real),
+                  i_star: wp.array(dtype=real), xi_in: wp.array(dtype=vec3), mr_in: wp.array(dtype=vec3),
+                  xi_out: wp.array(dtype=vec3), mr_out: wp.array(dtype=vec3), dt: real, opt: ContactOptions,
+                  frozen: wp.array(dtype=wp.int32), any_frozen: wp.array(dtype=wp.int32)):
+    """The contact of list slot k, its history written: whether it touches (0 also for a frozen
+    world's slot, whose history is kept), the owner's and the partner's bodies, the force on the
+    owner and the torques on both bodies about their centres."""
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    i = owner[k]
+    bi = int(0)
+    bj = int(0)
+    touch = int(0)
+    f = zero
+    t_i = zero
+    t_j = zero
+    if any_frozen[0] != 0 and frozen[sp.world[i]] != 0:
+        xi_out[k] = xi_in[k]
+        mr_out[k] = mr_in[k]
+    else:
+        j = nbr[k]
+        x_i = kin.sphere_x[i]
+        r_i = sp.radius[i]
+        x_j = kin.sphere_x[j]
+        r_j = sp.radius[j]
+        touch, d, dist, delta = _pair_overlap(kin, sp, i, j, x_i, r_i, x_j, r_j)
+        if touch == 0:
+            xi_out[k] = zero
+            mr_out[k] = zero
+        else:
+            M = pp.n_materials
+            bi = sp.body[i]
+            bj = sp.body[j]
+            mat_i = sp.material[i]
+            f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, j, x_i, r_i, x_j, r_j, d, dist, delta,
+                                                                kin.body_x[bi], kin.body_v[bi], kin.body_w[bi], mat_i,
+                                                                (sp.world[i] * M + mat_i) * M, r_star, m_star, i_star,
+                                                                xi_in, mr_in, dt, opt)
+            xi_out[k] = xi_new
+            mr_out[k] = mr_new
+            t_i = wp.cross(arm_i, f) + mroll
+            t_j = wp.cross(arm_j, -f) - mroll
+    return touch, bi, bj, f, t_i, t_j
+
+
 @wp.kernel(cuda_max_registers=max_registers("pair_forces_slot"))
 def pair_forces_slot(
     kin: Kinematics,
@@ -229,37 +275,86 @@ def pair_forces_slot(
     k = wp.tid()
     if k >= wp.min(offsets[n_spheres - 1] + counts[n_spheres - 1], nbr.shape[0]):
         return
-    i = owner[k]
-    if any_frozen[0] != 0:
-        if frozen[sp.world[i]] != 0:
-            xi_out[k] = xi_in[k]
-            mr_out[k] = mr_in[k]
-            return
-    j = nbr[k]
-    x_i = kin.sphere_x[i]
-    r_i = sp.radius[i]
-    x_j = kin.sphere_x[j]
-    r_j = sp.radius[j]
-    touch, d, dist, delta = _pair_overlap(kin, sp, i, j, x_i, r_i, x_j, r_j)
-    zero = vec3(real(0.0), real(0.0), real(0.0))
-    if touch == 0:
-        xi_out[k] = zero
-        mr_out[k] = zero
+    touch, bi, bj, f, t_i, t_j = _slot_contact(kin, sp, pp, k, owner, nbr, r_star, m_star, i_star, xi_in, mr_in,
+                                               xi_out, mr_out, dt, opt, frozen, any_frozen)
+    if touch != 0:
+        wp.atomic_add(loads.f, bi, f)
+        wp.atomic_add(loads.t, bi, t_i)
+        wp.atomic_add(loads.f, bj, -f)
+        wp.atomic_add(loads.t, bj, t_j)
+
+
+@wp.kernel(cuda_max_registers=max_registers("pair_slot_loads"))
+def pair_slot_loads(
+    kin: Kinematics,
+    sp: Spheres,
+    pp: PairParams,
+    offsets: wp.array(dtype=wp.int32),
+    counts: wp.array(dtype=wp.int32),
+    nbr: wp.array(dtype=wp.int32),
+    owner: wp.array(dtype=wp.int32),
+    r_star: wp.array(dtype=real),
+    m_star: wp.array(dtype=real),
+    i_star: wp.array(dtype=real),
+    xi_in: wp.array(dtype=vec3),
+    mr_in: wp.array(dtype=vec3),
+    xi_out: wp.array(dtype=vec3),
+    mr_out: wp.array(dtype=vec3),
+    dt: real,
+    opt: ContactOptions,
+    sl: SlotLoads,
+    frozen: wp.array(dtype=wp.int32),
+    any_frozen: wp.array(dtype=wp.int32),
+    n_spheres: int,
+):
+    """:func:`pair_forces_slot` without atomics: each slot's contact is written to the slot
+    (``sl``: whether it touches, the force on the owner, the torques on both bodies), and
+    :func:`gather_pair_loads` sums them per sphere afterwards."""
+    k = wp.tid()
+    if k >= wp.min(offsets[n_spheres - 1] + counts[n_spheres - 1], nbr.shape[0]):
         return
-    M = pp.n_materials
-    bi = sp.body[i]
-    mat_i = sp.material[i]
-    f, mroll, xi_new, mr_new, arm_i, arm_j = _pair_load(kin, sp, pp, k, j, x_i, r_i, x_j, r_j, d, dist, delta,
-                                                        kin.body_x[bi], kin.body_v[bi], kin.body_w[bi], mat_i,
-                                                        (sp.world[i] * M + mat_i) * M, r_star, m_star, i_star,
-                                                        xi_in, mr_in, dt, opt)
-    xi_out[k] = xi_new
-    mr_out[k] = mr_new
-    bj = sp.body[j]
-    wp.atomic_add(loads.f, bi, f)
-    wp.atomic_add(loads.t, bi, wp.cross(arm_i, f) + mroll)
-    wp.atomic_add(loads.f, bj, -f)
-    wp.atomic_add(loads.t, bj, wp.cross(arm_j, -f) - mroll)
+    touch, bi, bj, f, t_i, t_j = _slot_contact(kin, sp, pp, k, owner, nbr, r_star, m_star, i_star, xi_in, mr_in,
+                                               xi_out, mr_out, dt, opt, frozen, any_frozen)
+    sl.touch[k] = touch
+    if touch != 0:
+        sl.f[k] = f
+        sl.t_owner[k] = t_i
+        sl.t_partner[k] = t_j
+
+
+@wp.kernel
+def gather_pair_loads(sp: Spheres, offsets: wp.array(dtype=wp.int32), counts: wp.array(dtype=wp.int32),
+                      nbr: wp.array(dtype=wp.int32), by_partner: wp.array(dtype=wp.int32),
+                      partner_start: wp.array(dtype=wp.int32), sl: SlotLoads, loads: Loads, n_spheres: int,
+                      chunk: int):
+    """The pair loads of spheres tid*chunk ... from the slots :func:`pair_slot_loads` wrote: a
+    sphere's own slots (it owns them: contiguous in the list) and the slots that list it as the
+    partner (``by_partner[partner_start[s]:partner_start[s + 1]]``, in slot order, built with the
+    list: :class:`dem.collision.PairList`), summed in slot order and added to its body once.
+    Only spheres of one body add to the same loads, so a model of single spheres gets the same
+    loads on every run, whatever order the threads come in."""
+    zero = vec3(real(0.0), real(0.0), real(0.0))
+    first = wp.tid() * chunk
+    for s in range(first, wp.min(first + chunk, n_spheres)):
+        f = zero
+        t = zero
+        n = int(0)
+        o = offsets[s]
+        for k in range(o, wp.min(o + counts[s], nbr.shape[0])):
+            if sl.touch[k] != 0:
+                f += sl.f[k]
+                t += sl.t_owner[k]
+                n += 1
+        for q in range(partner_start[s], partner_start[s + 1]):
+            k = by_partner[q]
+            if sl.touch[k] != 0:
+                f -= sl.f[k]
+                t += sl.t_partner[k]
+                n += 1
+        if n > 0:
+            b = sp.body[s]
+            wp.atomic_add(loads.f, b, f)
+            wp.atomic_add(loads.t, b, t)
 
 
 @wp.func

@@ -9,8 +9,10 @@ device-dependent choices, so that kernel bodies and callers stay the same on eve
 - *element-wise* kernels get one thread per element on every device;
 - a step's first kernel clears the loads on CUDA (:func:`clears_in_begin_step`);
 - pair forces by owner sphere (:func:`dem.contacts.pair_forces`, a chunk of owners per
-  thread, the CPU's) or by list slot (:func:`dem.contacts.pair_forces_slot`, one thread
-  per slot, CUDA's): :func:`default_pair_threads`;
+  thread, the CPU's), by list slot (:func:`dem.contacts.pair_forces_slot`, one thread
+  per slot, CUDA's) or by list slot into the slots and then by sphere
+  (:func:`dem.contacts.pair_slot_loads`, :func:`dem.contacts.gather_pair_loads`):
+  :func:`default_pair_threads`;
 - ``block_dim`` (CUDA threads per block) applies to CUDA only;
 - registers per thread of the heaviest kernels on CUDA (:func:`max_registers`);
 - :func:`serial_threads`: on the CPU the threads of a launch run in order, so a stage may
@@ -99,7 +101,7 @@ def serial_threads(device) -> bool:
     return not device.is_cuda
 
 
-PAIR_THREADS = ("owner", "slot")
+PAIR_THREADS = ("owner", "slot", "gather")
 
 
 def default_pair_threads(device) -> str:
@@ -107,7 +109,18 @@ def default_pair_threads(device) -> str:
     CUDA (one thread per list slot: neighbouring threads read neighbouring slots, and no
     thread loops over an owner's partners while the rest of its warp waits), "owner" on the
     CPU (a chunk of owner spheres per thread, each owner's loads summed before they are
-    added: bitwise the same whatever the chunk)."""
+    added: bitwise the same whatever the chunk). The environment variable
+    SEGCAL_DEM_PAIR_THREADS (one of :data:`PAIR_THREADS`) replaces the default on every
+    device, for measuring.
+
+    >>> default_pair_threads("cpu")
+    'owner'
+    """
+    forced = os.environ.get("SEGCAL_DEM_PAIR_THREADS")
+    if forced is not None:
+        if forced not in PAIR_THREADS:
+            raise ValueError(f"SEGCAL_DEM_PAIR_THREADS = {forced!r} is not allowed; use one of {list(PAIR_THREADS)}")
+        return forced
     return "slot" if wp.get_device(device).is_cuda else "owner"
 
 
@@ -120,7 +133,7 @@ def default_pair_threads(device) -> str:
 # an H200 (session 23); a cap of 80 on pair_forces_slot (106) sped the loose 1e6 box by 10 % but
 # slowed the dense ledge by 5 %: not taken.
 MAX_REGISTERS: dict[str, int] = {"wall_forces": 128}
-CAPPED_KERNELS = ("pair_forces", "pair_forces_slot", "wall_forces")
+CAPPED_KERNELS = ("pair_forces", "pair_forces_slot", "pair_slot_loads", "wall_forces")
 
 
 def parse_max_registers(text: str) -> dict[str, int]:
@@ -131,7 +144,7 @@ def parse_max_registers(text: str) -> dict[str, int]:
     >>> parse_max_registers("wall_forces=12")
     Traceback (most recent call last):
     ...
-    ValueError: SEGCAL_DEM_MAX_REGISTERS: wall_forces=12 is not allowed; use kernel=n with kernel one of ('pair_forces', 'pair_forces_slot', 'wall_forces') and n an integer from 32 to 255
+    ValueError: SEGCAL_DEM_MAX_REGISTERS: wall_forces=12 is not allowed; use kernel=n with kernel one of ('pair_forces', 'pair_forces_slot', 'pair_slot_loads', 'wall_forces') and n an integer from 32 to 255
     """
     table: dict[str, int] = {}
     if text.strip().lower() == "none":

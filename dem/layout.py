@@ -70,6 +70,19 @@ class Loads:
 
 
 @wp.struct
+class SlotLoads:
+    """Each neighbour-list slot's contact of a step, written per slot and summed per sphere
+    afterwards (``SolverOptions(pair_threads="gather")``): whether the pair touches, the force
+    on the owner (the partner takes its opposite) and the torques on the owner's and the
+    partner's bodies about their centres. Scratch of one step: no history, never saved."""
+
+    touch: wp.array(dtype=wp.int32)
+    f: wp.array(dtype=vec3)
+    t_owner: wp.array(dtype=vec3)
+    t_partner: wp.array(dtype=vec3)
+
+
+@wp.struct
 class Walls:
     """Wall primitives in their frame at t = 0, their motion schedules and current pose."""
 

@@ -83,11 +83,13 @@ class SolverOptions:
         CUDA threads per block of the contact and integration kernels (a multiple of 32
         from 32 to 1024; default 256). A tuning knob for the GPU: results do not depend on
         it, and the CPU ignores it.
-    pair_threads : {"owner", "slot"}, optional
+    pair_threads : {"owner", "slot", "gather"}, optional
         How the pair-force kernel's threads take the neighbour list: a chunk of owner
-        spheres per thread, or one thread per list slot; default by device
-        (:func:`dem.launch.default_pair_threads`: "slot" on CUDA, "owner" on the CPU). The
-        loads agree to round-off (the owner's sums are added in another order).
+        spheres per thread; one thread per list slot, adding to both bodies' loads; or one
+        thread per list slot writing the slot's contact, summed per sphere by a second
+        kernel (no atomics per contact; a model of single spheres then gets the same loads
+        on every GPU run). Default by device (:func:`dem.launch.default_pair_threads`). The
+        loads agree to round-off (the sums are added in another order).
     graph_steps : int, optional
         Launch policy of :meth:`dem.simulation.Simulation.advance` (see
         :class:`dem.launch.StepPolicy`): None (default) runs the steps as captured graphs
@@ -171,8 +173,9 @@ class Solver:
         self._cache = LaunchCache(model.device, block_dim=opt.block_dim)
         self.policy = StepPolicy(model.device, opt.graph_steps)
         self.checks = None  # per-world checks carried in the runs (attach; dem.settling)
-        self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache)
         self.pair_threads = opt.pair_threads or default_pair_threads(model.device)
+        self.pairs = PairList(model, skin, opt.cell_size, opt.pair_capacity, launcher=self._cache,
+                              by_partner=self.pair_threads == "gather")
         co = ContactOptions()
         co.clip_attractive = 1 if opt.clip_attractive else 0
         co.coulomb_spring_only = 1 if opt.coulomb_spring_only else 0
@@ -316,6 +319,12 @@ class Solver:
         if self.pair_threads == "slot":
             # over the list's capacity: threads past the device's length exit (no host value)
             self._cache.launch(contacts.pair_forces_slot, p.capacity, args + [m.n_spheres])
+        elif self.pair_threads == "gather":  # per slot into the slots, then per sphere into the loads
+            self._cache.launch(contacts.pair_slot_loads, p.capacity, args[:16] + [p.slot_loads] + args[17:]
+                               + [m.n_spheres])
+            self._cache.chunked(contacts.gather_pair_loads, m.n_spheres,
+                                [m.spheres, p.offsets, p.counts, p.nbr, p.by_partner, p.partner_start, p.slot_loads,
+                                 loads_state.loads])
         else:
             self._cache.chunked(contacts.pair_forces, m.n_spheres, args)
         if m.n_walls:

@@ -19,20 +19,22 @@ from test_capture import _scene, _script, _snapshot
 CPU_RTOL = 1e-10
 
 
+@pytest.mark.parametrize("threads", ["slot", "gather"])
 @pytest.mark.parametrize("integrator", ["euler", "verlet"])
-def test_slot_threads_give_the_owner_threads_trajectory(device, integrator):
+def test_slot_threads_give_the_owner_threads_trajectory(device, integrator, threads):
     """The two-world scene's 400 steps (spheres and clumps, pair and wall history, doors
     started, bodies taken out and inserted, a world frozen) with one thread per list slot
-    and with a chunk of owners per thread: the same lists, and positions, orientations,
-    velocities, loads and histories within round-off (the owner's loads summed per slot
-    instead of per owner)."""
+    (adding to the loads per slot, or writing each slot's contact and summing them per
+    sphere) and with a chunk of owners per thread: the same lists, and positions,
+    orientations, velocities, loads and histories within round-off (the loads summed in
+    another order)."""
     runs = {}
-    for threads in ("owner", "slot"):
-        sim, ids = _scene(device, SolverOptions(integrator=integrator, pair_threads=threads))
-        assert sim.solver.pair_threads == threads
+    for t in ("owner", threads):
+        sim, ids = _scene(device, SolverOptions(integrator=integrator, pair_threads=t))
+        assert sim.solver.pair_threads == t
         _script(sim, ids)
-        runs[threads] = sim
-    owner, slot = runs["owner"], runs["slot"]
+        runs[t] = sim
+    owner, slot = runs["owner"], runs[threads]
     ref, got = _snapshot(owner), _snapshot(slot)
     assert contact_counts(owner)[0] > 15 and contact_counts(owner)[1] > 8
     assert np.count_nonzero(np.linalg.norm(ref["xi"], axis=1)) > 15
@@ -57,8 +59,34 @@ def test_pair_threads_default_by_device(device):
 
 @pytest.mark.parametrize("bad", ["slots", "", 1])
 def test_pair_threads_outside_the_allowed_set_is_refused(bad):
-    with pytest.raises(ValueError, match=r"pair_threads = .* is not allowed; use one of \['owner', 'slot'\]"):
+    with pytest.raises(ValueError, match=r"pair_threads = .* is not allowed; use one of \['owner', 'slot', 'gather'\]"):
         SolverOptions(pair_threads=bad)
+
+
+def test_pair_threads_from_the_environment(device, monkeypatch):
+    """SEGCAL_DEM_PAIR_THREADS replaces the device's default; a value outside the set is refused."""
+    monkeypatch.setenv("SEGCAL_DEM_PAIR_THREADS", "gather")
+    sim, _ = _scene(device, SolverOptions())
+    assert sim.solver.pair_threads == "gather" and sim.solver.pairs.by_partner is not None
+    monkeypatch.setenv("SEGCAL_DEM_PAIR_THREADS", "Slot")
+    with pytest.raises(ValueError, match=r"SEGCAL_DEM_PAIR_THREADS = 'Slot' is not allowed; use one of"):
+        default_pair_threads(device)
+
+
+def test_each_sphere_lists_its_slots_as_a_partner_in_slot_order(device):
+    """The partner lists built with the neighbour list (pair_threads="gather"): sphere s's
+    entries are exactly the slots whose partner is s, ascending, after a run that rebuilt the
+    list several times (with bodies taken out and a world frozen)."""
+    sim, ids = _scene(device, SolverOptions(pair_threads="gather"))
+    _script(sim, ids)
+    p = sim.solver.pairs
+    n = p.total
+    nbr = p.nbr.numpy()[:n]
+    start = p.partner_start.numpy()
+    slots = p.by_partner.numpy()
+    assert p.builds >= 3 and n > 30 and start[0] == 0 and start[-1] == n
+    for s in range(sim.model.n_spheres):
+        assert slots[start[s]:start[s + 1]].tolist() == np.flatnonzero(nbr == s).tolist(), s
 
 
 def test_loads_cleared_in_the_first_kernel_give_the_same_trajectory(device, monkeypatch):
