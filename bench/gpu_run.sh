@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|pt|f32|prec|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|pt|times|f32|prec|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -120,6 +120,18 @@ if [ "$what" = pt ]; then
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_pt.log"
   timeout ${TT:-150} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
   tail -n 12 "$OUT/gpu_tests_cuda.log"
+fi
+# times: device time per kernel (bench/rigs.py --device-times-after) of the paper-scale ledge, one world and
+# RIG_BATCH worlds (default 64), at AFTER simulated s (default 2.5: the drain), for each of PAIR_THREADS
+if [ "$what" = times ]; then
+  {
+    for t in ${PAIR_THREADS:-slot}; do
+      for k in 1 ${RIG_BATCH:-64}; do
+        SEGCAL_DEM_PAIR_THREADS=$t timeout ${TP:-150} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch $k \
+          --device-times-after ${AFTER:-2.5} | sed "s/^device times/[pair_threads=$t] device times/"
+      done
+    done
+  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_times.log"
 fi
 # f32: the paper-scale ledge in both precisions, 64 worlds and one world, each to its end, then the
 # cuda-parametrised tests; prec: bench/precision.py at paper scale (PREC_WORLDS worlds of RIGS, default

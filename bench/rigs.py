@@ -1,7 +1,7 @@
 """Scenes of the paper (design/benchmarks.md): wall seconds per simulated second of each
 rig, at paper scale (coarse 1) by default, on one device, alone or as batches.
 
-    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE] [--profile | --profile-after T]
+    python bench/rigs.py --device cuda:0 [--coarse 1] [--rigs ledge,bin] [--batch 1,4,16] [--cap S] [--material sinter] [--scene FILE] [--profile | --profile-after T | --device-times-after T]
 
 Runs every rig through all its stages as batches of K worlds (K parameter sets: the
 rig's default point with seeds 1..K; ``--cap`` limits every stage cap to S simulated
@@ -71,6 +71,55 @@ class ProfileWindow:
         raise ProfileDone
 
 
+class DeviceTimes:
+    """A drive() progress callback for CUDA: from the first host wake after ``after`` simulated
+    seconds, one wake of captured steps timed on the device (Warp's activity timing of graph
+    launches), then one wake of eager steps with every kernel, copy and memset timed on the
+    device (CUDA events: no launch gap, no host time, unlike :class:`ProfileWindow`); prints
+    both, per step, and stops the run (:class:`ProfileDone`). The captured step less the sum
+    of its kernels' device times is what the graph costs around them (its nodes, conditions
+    and gaps; Warp's sorts and scans run CUB kernels that the activity timing does not see)."""
+
+    def __init__(self, sim, after: float, what: str):
+        self.sim, self.after, self.what = sim, after, what
+        self.phase = 0
+
+    def __call__(self, driver):
+        sim = self.sim
+        if self.phase == 0:
+            if sim.state.time >= self.after:
+                wp.timing_begin(cuda_filter=wp.TIMING_GRAPH)
+                self.phase, self.step0, self.t0 = 1, sim.state.step, time.perf_counter()
+            return
+        if self.phase == 1:
+            graphs = wp.timing_end()
+            self.captured = (sum(r.elapsed for r in graphs) * 1e3, time.perf_counter() - self.t0,
+                             sim.state.step - self.step0, len(graphs))
+            sim.solver.policy = StepPolicy(sim.model.device, graph_steps=0)
+            wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+            self.phase, self.step0, self.t0 = 2, sim.state.step, time.perf_counter()
+            return
+        results = wp.timing_end()
+        wall, steps = time.perf_counter() - self.t0, sim.state.step - self.step0
+        per = {}
+        for r in results:
+            name = r.name.removeprefix("forward kernel ")
+            total, calls = per.get(name, (0.0, 0))
+            per[name] = (total + r.elapsed * 1e3, calls + 1)
+        g_us, g_wall, g_steps, g_launches = self.captured
+        lines = [f"device times of {self.what} at t = {sim.state.time:.3f} s ({sim.model.n_bodies} bodies, "
+                 f"{int(sim.state.active().sum())} in the run):",
+                 f"  captured: {g_steps} steps in {g_launches} graph launches, device {g_us / max(g_steps, 1):.1f} us "
+                 f"per step (wall {g_wall / max(g_steps, 1) * 1e6:.1f})",
+                 f"  eager: {steps} steps, wall {wall / max(steps, 1) * 1e6:.1f} us per step; device time per kernel:"]
+        for name, (us, calls) in sorted(per.items(), key=lambda kv: -kv[1][0]):
+            lines.append(f"    {name:40s} {us / max(steps, 1):9.2f} us per step  {calls / max(steps, 1):6.2f} calls per "
+                         f"step  {us / calls:8.2f} us per call")
+        lines.append(f"    {'(all of them)':40s} {sum(v[0] for v in per.values()) / max(steps, 1):9.2f} us per step")
+        print("\n".join(lines), flush=True)
+        raise ProfileDone
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--device", default="cpu")
@@ -86,6 +135,9 @@ def main():
     ap.add_argument("--profile-after", type=float, default=None, metavar="T",
                     help="run captured to T simulated seconds (a filled bed), then profile the driver's next "
                          "advance as --profile does, print its table and stop")
+    ap.add_argument("--device-times-after", type=float, default=None, metavar="T",
+                    help="CUDA: run captured to T simulated seconds, then time one host wake of captured steps "
+                         "and one of eager steps on the device, per kernel (Warp's activity timing), and stop")
     ap.add_argument("-v", action="store_true")
     a = ap.parse_args()
     logging.basicConfig(level=logging.INFO if a.v else logging.WARNING)
@@ -104,13 +156,15 @@ def main():
             if a.profile:  # the timer wraps Python launches: eager steps
                 batch.sim.solver.policy = StepPolicy(a.device, graph_steps=0)
                 timer = StageTimer(batch.sim.model.device)
-            if a.profile_after is not None:
-                window = ProfileWindow(batch.sim, a.profile_after, f"rig {name}, {k} worlds")
+            if a.profile_after is not None or a.device_times_after is not None:
+                what = f"rig {name}, {k} worlds"
+                window = (ProfileWindow(batch.sim, a.profile_after, what) if a.profile_after is not None
+                          else DeviceTimes(batch.sim, a.device_times_after, what))
                 try:
                     drive(batch, progress=window)
                 except ProfileDone:
                     continue
-                raise SystemExit(f"the run ended before {a.profile_after} simulated s: nothing profiled")
+                raise SystemExit(f"the run ended before {window.after} simulated s: nothing profiled")
             with timer:
                 res = drive(batch)
                 wp.synchronize()
