@@ -112,3 +112,23 @@ def test_loads_cleared_in_the_first_kernel_give_the_same_trajectory(device, monk
         assert np.array_equal(got_walls, ref_walls)
     else:
         assert_repeat_close(got_walls, ref_walls, 1e-3, "wall_force")
+
+
+def test_gathered_pair_loads_repeat_to_the_bit_on_a_gpu(device):
+    """pair_threads="gather" sums each sphere's contacts in slot order, with one addition per
+    sphere to its body: two runs of a pile of single spheres thrown into a box (1500 steps,
+    list rebuilt every few steps) end at the same positions, velocities and pair history to
+    the bit on a GPU, whose threads come in any order (atomic additions per contact do not
+    repeat there)."""
+    if device == "cpu":
+        pytest.skip("the CPU's threads run in order: every pair_threads policy repeats there")
+    from test_list_capacity import _pile
+
+    runs = []
+    for _ in range(2):
+        sim = _pile(device, pair_threads="gather")
+        sim.advance(1500)
+        runs.append(_snapshot(sim))
+    assert sim.solver.pairs.builds > 10 and np.count_nonzero(np.linalg.norm(runs[0]["xi"], axis=1)) > 100
+    for key in runs[0]:
+        assert np.array_equal(runs[0][key], runs[1][key]), key
