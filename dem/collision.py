@@ -550,8 +550,8 @@ class PairList:
         m = self.model
         return ([state.kin, m.spheres, 1.0 / self.cell_size, self.skin, self.mask, self.cell_start,
                  self.values] + self._sorted()
-                + [fill, 0 if fill == APPEND else 1, self.status, self._cursor, self.counts, self.offsets, self.nbr, self.owner, self._old_offsets,
-                   self._old_counts,
+                + [fill, 0 if fill == APPEND else 1, self.status, self._cursor, self.counts, self.offsets, self.nbr,
+                   self.owner, self._old_offsets, self._old_counts,
                    self._old_nbr, self._old_xi, self._old_mr, state.pair_xi, state.pair_mr])
 
     def recover(self, state) -> bool:
