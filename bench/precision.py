@@ -51,13 +51,25 @@ def main():
     ap.add_argument("--coarse", type=float, default=3.0)
     ap.add_argument("--worlds", type=int, default=4)
     ap.add_argument("--cap", type=float, default=None, help="limit every stage cap to this many simulated seconds")
+    ap.add_argument("--keep", default=None, metavar="JSON",
+                    help="keep each precision's results in this file; a later run with the same device, rigs, "
+                         "coarse, worlds and cap reuses float64's (float32 always runs: the one a change targets)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if a.child:
         child(a)
         return
     runs = {}
+    key = f"{a.device} {a.rigs} coarse={a.coarse:g} worlds={a.worlds} cap={a.cap}"
+    kept = {}
+    if a.keep and os.path.exists(a.keep):
+        with open(a.keep) as f:
+            kept = json.load(f)
     for precision in ("float64", "float32"):
+        if precision == "float64" and f"{key} {precision}" in kept:
+            runs[precision] = kept[f"{key} {precision}"]
+            print(f"# {precision}: the results kept in {a.keep}", flush=True)
+            continue
         cmd = [sys.executable, __file__, "--child", "--device", a.device, "--rigs", a.rigs, "--coarse", str(a.coarse),
                "--worlds", str(a.worlds)] + ([] if a.cap is None else ["--cap", str(a.cap)])
         proc = subprocess.run(cmd, env=dict(os.environ, SEGCAL_DEM_PRECISION=precision), capture_output=True, text=True)
@@ -65,6 +77,10 @@ def main():
         if proc.returncode or not line:
             sys.exit(f"{precision} run failed (exit {proc.returncode}):\n{proc.stderr[-3000:]}")
         runs[precision] = json.loads(line[-1][len("RESULT "):])
+        if a.keep:
+            kept[f"{key} {precision}"] = runs[precision]
+            with open(a.keep, "w") as f:
+                json.dump(kept, f)
     for name in a.rigs.split(","):
         print(f"BENCH case=precision-time rig={name} device={a.device} coarse={a.coarse:g} worlds={a.worlds} "
               f"f64_wall_s={runs['float64'][name]['wall_s']:.1f} f32_wall_s={runs['float32'][name]['wall_s']:.1f}", flush=True)

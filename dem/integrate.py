@@ -15,7 +15,7 @@ wp.set_module_options({"enable_backward": False})  # forward simulation only: no
 
 from .collision import moved_beyond
 from .layout import Bodies, Kinematics, Loads, Spheres
-from .precision import quat, real, vec3
+from .precision import COMPENSATED_DRIFT, quat, real, vec3
 
 FLAG_REBUILD = 0
 FLAG_BAD_BODY = 1  # lowest index of a body with a non-finite state, or BIG
@@ -136,6 +136,7 @@ def advance_bodies(
             if run[COPY_PARKED] == 0 and out.body_active[b] == kin.body_active[b]:
                 continue  # both buffers hold it already (a removal reaches the other buffer the step after)
             out.body_x[b] = kin.body_x[b]
+            out.body_x_carry[b] = kin.body_x_carry[b]
             out.body_q[b] = kin.body_q[b]
             out.body_v[b] = kin.body_v[b]
             out.body_L[b] = kin.body_L[b]
@@ -149,6 +150,12 @@ def advance_bodies(
             continue
         v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
         x = kin.body_x[b] + v * dt
+        if wp.static(COMPENSATED_DRIFT):
+            # Kahan's summation: the step less what the last rounding took, and what this
+            # rounding takes from it kept for the next (exact in float32 arithmetic)
+            step = v * dt - kin.body_x_carry[b]
+            x = kin.body_x[b] + step
+            out.body_x_carry[b] = (x - kin.body_x[b]) - step
         L = kin.body_L[b] + loads.t[b] * kick
         inv_i = bo.inv_inertia[b]
         w = L

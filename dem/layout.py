@@ -59,6 +59,9 @@ class Kinematics:
     body_L: wp.array(dtype=vec3)  # angular momentum about the centre of mass, world frame
     body_active: wp.array(dtype=wp.int32)
     sphere_x: wp.array(dtype=vec3)
+    # what the rounding of the last drift took from body_x, given back in the next one
+    # (compensated summation; float32 only, dem.precision.COMPENSATED_DRIFT: zeros in float64)
+    body_x_carry: wp.array(dtype=vec3)
 
 
 @wp.struct

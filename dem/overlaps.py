@@ -206,6 +206,7 @@ def separate_overlaps(sim, fraction: float = DEFAULT_FRACTION, max_rounds: int =
                                f"rounds of moving them apart; the region is too full for the particles")
     dev = m.device
     st.kin.body_x.assign(wp.array(x, dtype=vec3, device=dev))
+    st.kin.body_x_carry.zero_()  # placed exactly: nothing owed
     if m.n_spheres:
         st.kin.sphere_x.assign(wp.array(x[sb] + off, dtype=vec3, device=dev))
     sim.solver.invalidate()

@@ -17,7 +17,8 @@ into the world)::
         body_x (B,3)  body_q (B,4)  body_v (B,3)  body_omega (B,3)  body_L (B,3)  body_active (B,)
         sphere_x (S,3)  removed (W,)
         restart/            everything else a restart needs to continue the same trajectory:
-            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr
+            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr  body_x_carry (B,3)
+            (what the rounding of the last drift owes each body's position: float32; version 3 on)
             pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
             wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
             (pair_nbr, pair_xi, pair_mr: the n_pairs listed pairs, not the list's spare capacity)
@@ -56,7 +57,7 @@ from .precision import PRECISION
 log = logging.getLogger(__name__)
 
 FORMAT = "segcal-dem"
-VERSION = 2  # 2: restart/control
+VERSION = 3  # 2: restart/control; 3: restart/body_x_carry
 _STATIC = ("body_mass", "body_inertia", "body_world", "body_template", "body_sphere_start", "body_sphere_count",
            "sphere_radius", "sphere_material", "sphere_body", "sphere_world", "sphere_offset")
 
@@ -122,7 +123,7 @@ class SnapshotWriter:
         n_pairs = p.total
         data = {
             "loads_f": st.loads.f, "loads_t": st.loads.t,
-            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref,
+            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref, "body_x_carry": st.kin.body_x_carry,
             "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
         }
         data = {key: arr.numpy() for key, arr in data.items()}
@@ -270,6 +271,10 @@ def restore(sim, path, step: int | None = None):
         put(p.offsets, r["pair_offsets"])
         put(p.counts, r["pair_counts"])
         put(p.x_ref, r["pair_x_ref"])
+        if "body_x_carry" in r:  # files before format version 3: no drift carried (float64 keeps none)
+            put(k.body_x_carry, r["body_x_carry"])
+        else:
+            k.body_x_carry.zero_()
         # into the list's fixed-capacity arrays (grown first if the file's list is longer)
         n_pairs = int(r.attrs["n_pairs"])
         p.reserve(n_pairs)
