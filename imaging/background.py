@@ -50,6 +50,7 @@ import numpy as np
 from scipy import ndimage
 
 from imaging.io import as_float, to_uint8
+from imaging.clutter import CLUTTER_ROUTE
 from imaging.texture import COLOUR_ROUTE, TEXTURE_ROUTE, floor_material_and_route, floor_texture
 
 log = logging.getLogger(__name__)
@@ -59,7 +60,7 @@ GREEN = (0, 255, 0)
 METHODS = ("auto", "exact", "key", "plate", "texture", "grabcut")
 #: The resolved methods (``background_method``) that found the material on the floor without plate
 #: or screen: method ``"texture"`` by texture, or by colour where the floor was too smooth for it.
-FLOOR_METHODS = (TEXTURE_ROUTE, COLOUR_ROUTE)
+FLOOR_METHODS = (TEXTURE_ROUTE, COLOUR_ROUTE, CLUTTER_ROUTE)
 #: Default tolerances per method (chromaticity distance for "key", RGB distance for "plate").
 DEFAULT_TOLERANCE = {"key": 0.25, "plate": 0.12}
 _GRABCUT_MAX_SIDE = 900
@@ -122,13 +123,17 @@ def background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, p
 
 
 def resolved_background_mask(image, *, method="auto", key_colour=GREEN, tolerance=None, plate=None,
-                             grabcut_iterations=5):
+                             grabcut_iterations=5, clutter=True):
     """:func:`background_mask` with the method that made it.
 
     Parameters
     ----------
     image, method, key_colour, tolerance, plate, grabcut_iterations
         As for :func:`background_mask`.
+    clutter : bool
+        With ``"texture"``: look for a cluttered background and, where it is, find the
+        material by :func:`imaging.clutter.material_in_clutter` (method ``"clutter"``);
+        False keeps to the texture route.
 
     Returns
     -------
@@ -167,7 +172,7 @@ def resolved_background_mask(image, *, method="auto", key_colour=GREEN, toleranc
             raise ValueError("background method 'plate' needs a plate image (plate=...)")
         return _plate(rgb, plate, DEFAULT_TOLERANCE["plate"] if tolerance is None else tolerance), method
     if method == "texture":
-        material, route = floor_material_and_route(rgb)
+        material, route = floor_material_and_route(rgb, clutter=clutter)
         return ~material, route
     return _grabcut(image, grabcut_iterations), method
 

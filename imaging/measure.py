@@ -18,10 +18,11 @@ import numpy as np
 from imaging.background import (FLOOR_METHODS, GREEN, METHODS, replace_background, resolved_background_mask,
                                 with_green_background)
 from imaging.edge import DEFAULT_BAND, AorResult, angle_of_repose, heap_from_edge
-from imaging.errors import NoEdgeError, NoMaterialError, NoMixtureError
+from imaging.errors import ImagingError, NoEdgeError, NoMaterialError, NoMixtureError
 from imaging.mixing import DEFAULT_DDOF, RsdResult, border_shift_pixels, labelling_noise_variance, mixing_indices
-from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, blur_reasons, is_grayscale,
-                             material_reasons, outline_contrast, outline_reasons)
+from imaging.clutter import CLUTTER_ROUTE
+from imaging.quality import (MAX_ABOVE_ROOF_SHARE, above_roof, aor_reasons, blur_reasons, clutter_reasons,
+                             is_grayscale, material_reasons, outline_contrast, outline_reasons)
 from imaging.resolution import enlarge_mask, reduce, working_shape
 from imaging.roi import crop
 from imaging.scale import check_mm_per_px
@@ -39,7 +40,7 @@ MIN_COMPONENT_SHARE = 0.005
 class _Segmented:
     """The ROI of one image segmented at the working resolution."""
 
-    def __init__(self, image, *, roi, background, plate, key_colour, tolerance, threshold, min_size):
+    def __init__(self, image, *, roi, background, plate, key_colour, tolerance, threshold, min_size, clutter=True):
         if background not in METHODS:
             raise ValueError(f"unknown background method {background!r}; allowed: {', '.join(METHODS)}")
         self.part = crop(np.asarray(image), roi)
@@ -52,7 +53,7 @@ class _Segmented:
         work_plate = None if plate_part is None else reduce(plate_part, shape)
         self.scale = shape[1] / self.shape[1]
         mask, self.method = resolved_background_mask(self.work, method=background, plate=work_plate,
-                                                     key_colour=key_colour, tolerance=tolerance)
+                                                     key_colour=key_colour, tolerance=tolerance, clutter=clutter)
         self.green = with_green_background(self.work, mask)
         self.material = material_of(self.green, threshold=threshold, min_size=round(min_size * self.scale**2))
         if background != "exact":
@@ -165,6 +166,19 @@ def _without_columns_above_roof(result, material, band, grain_px, *, trusted):
     return replace(refit, dropped_columns=int(np.count_nonzero(drop)))
 
 
+def _aor_of(seg, kind, band, grain_px):
+    """The angle of repose of a segmented ROI with its status and reasons (full-size ROI pixels)."""
+    material = seg.full(seg.material)
+    result: AorResult = angle_of_repose(material, kind=kind, band=band)
+    if kind == "heap":
+        result = _without_columns_above_roof(result, material, band, grain_px, trusted=lambda: _outline_trusted(seg))
+    reasons = aor_reasons(result, material, grain_px=grain_px)
+    if seg.method == CLUTTER_ROUTE:
+        reasons += clutter_reasons(seg.material)
+    status, reasons = _status(reasons)
+    return result, status, reasons
+
+
 def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background="auto", plate=None,
                 key_colour=GREEN, tolerance=None, threshold=None, min_size=64, mm_per_px=None, grain_mm=None):
     """Angle of repose of one image.
@@ -217,14 +231,28 @@ def measure_aor(image, *, kind="ledge", roi=None, band=DEFAULT_BAND, background=
     scale = None if mm_per_px is None else check_mm_per_px(mm_per_px)
     if grain_mm is not None and (scale is None or not (np.isfinite(grain_mm) and grain_mm > 0)):
         raise ValueError(f"grain_mm = {grain_mm!r} needs a pixel scale (mm_per_px) and a particle diameter > 0 mm")
-    seg = _Segmented(image, roi=roi, background=background, plate=plate, key_colour=key_colour,
-                     tolerance=tolerance, threshold=threshold, min_size=min_size)
-    material = seg.full(seg.material)
-    result: AorResult = angle_of_repose(material, kind=kind, band=band)
     grain_px = None if grain_mm is None else float(grain_mm) / scale
-    if kind == "heap":
-        result = _without_columns_above_roof(result, material, band, grain_px, trusted=lambda: _outline_trusted(seg))
-    status, reasons = _status(aor_reasons(result, material, grain_px=grain_px))
+    settings = dict(roi=roi, background=background, plate=plate, key_colour=key_colour, tolerance=tolerance,
+                    threshold=threshold, min_size=min_size)
+    seg = _Segmented(image, **settings)
+    try:
+        result, status, reasons = _aor_of(seg, kind, band, grain_px)
+    except NoEdgeError:
+        if seg.method != CLUTTER_ROUTE:
+            raise
+        result, status, reasons = None, None, ()
+    if seg.method == CLUTTER_ROUTE and status != "ok":
+        # the texture route's outline (every textured region on the floor) stands on its own gates, as
+        # without the clutter route; it is taken only where it passes them and the clutter route's did not
+        try:
+            plain = _Segmented(image, clutter=False, **settings)
+            plain_result, plain_status, plain_reasons = _aor_of(plain, kind, band, grain_px)
+        except ImagingError:
+            if result is None:
+                raise
+            plain_status = None
+        if plain_status == "ok" or result is None:
+            seg, result, status, reasons = plain, plain_result, plain_status, plain_reasons
     result = replace(result, status=status, reasons=reasons, roi=roi, mm_per_px=scale, background=background,
                      background_method=seg.method, working_scale=seg.scale, outline=seg.outline(),
                      grain_mm=None if grain_mm is None else float(grain_mm))

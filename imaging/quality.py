@@ -48,6 +48,11 @@ SIGN_CHANGE_DEG = 3.0
 #: scatter, one particle diameter when given) (an object standing on the apex, taken for
 #: material).
 MAX_ABOVE_ROOF_SHARE = 0.02
+#: Largest 90th percentile of the top edge's scatter about local lines (:func:`outline_roughness`,
+#: px) of an outline found against a cluttered background (:mod:`imaging.clutter`) for an angle:
+#: generated clutter photos measured within their target give up to 9.9 px (a ledge's crest and
+#: toe bends count too), a mixture bed whose sinter-rich surface the route lost 12 px.
+MAX_CLUTTER_ROUGHNESS_PX = 10.0
 #: Largest edge spread (Gaussian sigma of the pellet-sinter edges, px at the working
 #: resolution, :func:`imaging.segment.edge_spread_px`) of a mixture photo for its RSD:
 #: generated photos give 0.88 at blur 0.7, 1.07 at blur 1, 1.37 at blur 1.5; at blur 1.5
@@ -331,6 +336,30 @@ def outline_reasons(image, labels):
                        f"local lines, allowed {MAX_ROUGHNESS_PX:g}): background shapes were taken for material; "
                        "use a background plate or a screen")
     return reasons
+
+
+def clutter_reasons(material):
+    """Reasons (list of str) why an outline found against a cluttered background cannot be trusted
+    for an angle: its top edge scatters about local lines (:func:`outline_roughness`, holes
+    filled) by more than :data:`MAX_CLUTTER_ROUGHNESS_PX`.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.quality import clutter_reasons
+    >>> yy, xx = np.mgrid[:200, :300]
+    >>> clutter_reasons(yy > 50 + 0.5 * xx)
+    []
+    >>> notched = (yy > 50 + 0.5 * xx) & ~(((xx // 20) % 3 == 1) & (yy < 80 + 0.5 * xx))
+    >>> clutter_reasons(notched)[0][:45]
+    'the outline against the cluttered background '
+    """
+    roughness = outline_roughness(ndimage.binary_fill_holes(np.asarray(material, bool)))
+    if roughness <= MAX_CLUTTER_ROUGHNESS_PX:
+        return []
+    return [f"the outline against the cluttered background is too rough ({roughness:.1f} px about local lines, "
+            f"allowed {MAX_CLUTTER_ROUGHNESS_PX:g}): parts of the bed or of the background were taken for the "
+            "other; use a background plate or a screen"]
 
 
 def blur_reasons(spread_px):

@@ -50,6 +50,7 @@ import numpy as np
 from scipy import ndimage
 from skimage import morphology
 
+from imaging import clutter as _clutter
 from imaging.errors import NoMaterialError
 from imaging.io import as_float
 
@@ -281,7 +282,7 @@ def floor_material(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE)
     return floor_material_and_route(image, sigma=sigma, tolerance=tolerance)[0]
 
 
-def floor_material_and_route(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE):
+def floor_material_and_route(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_TOLERANCE, clutter=True):
     """:func:`floor_material`'s mask and the route that found it.
 
     Parameters
@@ -290,15 +291,21 @@ def floor_material_and_route(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_
         RGB photo of the region of interest, the material standing on its bottom rows.
     sigma, tolerance : float
         As for :func:`floor_material`.
+    clutter : bool
+        Look whether the background is busy (:func:`imaging.clutter.busy_share`) and, if it
+        is, find the material with :func:`imaging.clutter.material_in_clutter`; False keeps
+        to the texture route whatever the background.
 
     Returns
     -------
     material : ndarray of bool, shape (H, W)
         True for material.
-    route : {"texture", "colour"}
+    route : {"texture", "colour", "clutter"}
         :data:`TEXTURE_ROUTE` where the floor rows were textured enough for the texture
         threshold, :data:`COLOUR_ROUTE` where they were not and :func:`material_by_colour`
-        found the bed (a bed of sinter on a smooth board or wall).
+        found the bed (a bed of sinter on a smooth board or wall),
+        :data:`imaging.clutter.CLUTTER_ROUTE` where the floor was textured and the
+        background busy (more than :data:`imaging.clutter.MAX_QUIET_SHARE` of it textured).
 
     Raises
     ------
@@ -320,6 +327,12 @@ def floor_material_and_route(image, *, sigma=TEXTURE_SIGMA_PX, tolerance=COLOUR_
     except NoMaterialError as untextured:
         return material_by_colour(rgb, untextured=untextured, sigma=sigma, energy=energy), COLOUR_ROUTE
     seed_rows = _seed_rows(rgb.shape[0])
+    if clutter:
+        core = _clutter.isotropic_core(rgb, seed_rows=seed_rows)
+        busy = _clutter.busy_share(rgb, core, seed_rows=seed_rows)
+        log.debug("texture: busy share of the background %.3f (quiet up to %g)", busy, _clutter.MAX_QUIET_SHARE)
+        if busy > _clutter.MAX_QUIET_SHARE:
+            return _clutter.material_in_clutter(rgb, core=core), _clutter.CLUTTER_ROUTE
     threshold = float(np.sqrt(floor * max(smooth, 0.25 * MIN_TEXTURE)))
     coarse = _floor_connected(energy > threshold, seed_rows)
     if not coarse.any():

@@ -100,7 +100,8 @@ def test_mixture_against_clutter_without_plate_is_suspect():
     sample = mixture_image(seed=3)
     photo = photo_like(sample, background="clutter", objects=("crest", "toe"), jpeg_quality=75, gaps=True, seed=43)
     result = measure_rsd(photo.image, mm_per_px=1.0)
-    assert abs(result.rsd_pellet - photo.truth["rsd_pellet"]) > 0.1  # clutter taken for material: must not be ok
+    error = max(abs(result.rsd_pellet - photo.truth["rsd_pellet"]), abs(result.rsd_sinter - photo.truth["rsd_sinter"]))
+    assert error > 0.01  # the outline against clutter (imaging.clutter) is off along the surface: must not be ok
     assert result.status == "suspect"
     assert any("too rough" in r for r in result.reasons)
 
