@@ -23,8 +23,9 @@ Methods (``method=``):
     on the ROI's bottom rows; texture and colour together, see :mod:`imaging.texture`
     (a bed too smooth for the texture threshold, such as sinter, is found as what a
     background grown by colour from the ROI's top rows leaves on the floor; a result then
-    records ``background_method`` ``"colour"``, see :func:`resolved_background_mask`).
-    The recommended method when no plate exists.
+    records ``background_method`` ``"colour"``, see :func:`resolved_background_mask`);
+    against a busy, cluttered background the material is found by :mod:`imaging.clutter`
+    (``background_method`` ``"clutter"``). The recommended method when no plate exists.
 ``"grabcut"``
     OpenCV's GrabCut for a cluttered background when no plate exists, seeded by the
     region of interest: its top 5% of rows are background and the middle half of its
@@ -143,7 +144,8 @@ def resolved_background_mask(image, *, method="auto", key_colour=GREEN, toleranc
         The method used: ``"auto"`` resolved (see :func:`choose_method`), and ``"texture"``
         resolved to the route that found the bed (:func:`imaging.texture.floor_material_and_route`):
         ``"texture"``, or ``"colour"`` where the floor rows were too smooth for the texture
-        threshold and the bed was found by colour. The methods of :data:`FLOOR_METHODS`
+        threshold and the bed was found by colour, or ``"clutter"`` where the background was
+        busy (:mod:`imaging.clutter`). The methods of :data:`FLOOR_METHODS`
         found the material on the floor without plate or screen.
 
     Examples

@@ -34,8 +34,12 @@ colour: texture 0.010-0.015 against a wall's 0.004) is found by colour instead
 (:func:`material_by_colour`): the background is grown from the ROI's top rows over the
 pixels of its local colour, the material is what it leaves on the floor, and that must be
 textured (more than the background) and the background mostly one smooth surface.
-Which of the two routes found the bed is returned by :func:`floor_material_and_route`
-and recorded as a result's ``background_method`` (``"texture"`` or ``"colour"``).
+Against a busy background (clutter: flat-coloured shapes, bars, posters; more than
+:data:`imaging.clutter.MAX_QUIET_SHARE` of the background textured) the textured edges of
+the shapes would join the material; the bed is then found by :mod:`imaging.clutter`
+(isotropic texture, flat background regions, the outline by local colours). Which route
+found the bed is returned by :func:`floor_material_and_route` and recorded as a result's
+``background_method`` (``"texture"``, ``"colour"`` or ``"clutter"``).
 
 Holes enclosed by the material are filled: the scene cannot be seen through a bed, and
 dark gaps between particles are a matter for :func:`imaging.segment.segment_mixture`.
