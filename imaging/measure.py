@@ -131,9 +131,12 @@ ROOF_REFIT_MIN_CONTRAST = 0.3
 def _outline_trusted(seg):
     """False when the outline was found on the floor without plate or screen along pellets near
     the background's colour: outline contrast (:func:`imaging.quality.outline_contrast`) below
-    :data:`ROOF_REFIT_MIN_CONTRAST`."""
+    :data:`ROOF_REFIT_MIN_CONTRAST`; and always for an outline found against clutter
+    (:mod:`imaging.clutter`)."""
     if seg.method not in FLOOR_METHODS:
         return True
+    if seg.method == CLUTTER_ROUTE:  # a bar of the background along a flank can bend the first fit and the refit alike
+        return False
     labels = segment_mixture(seg.green, material=seg.material)
     return outline_contrast(seg.work, labels) >= ROOF_REFIT_MIN_CONTRAST
 

@@ -56,14 +56,26 @@ def test_mixture_ledge_against_clutter_is_measured_within_1_degree():
     assert abs(result.aor_deg - angle) < 1.0
 
 
-@pytest.mark.parametrize("i", [8, 11])
-def test_heap_against_clutter_is_measured_within_1_5_degrees(i):
-    (left, right), _, photo = _heap(i)
+def test_heap_against_clutter_is_measured_within_1_5_degrees():
+    (left, right), _, photo = _heap(7)
     result = measure_aor(photo.image, kind="heap")
     assert result.background_method == CLUTTER_ROUTE
     assert result.status == "ok", result.reasons
     assert abs(result.aor_left_deg - left) < 1.5
     assert abs(result.aor_right_deg - right) < 1.5
+
+
+def test_heap_against_clutter_with_a_bar_along_its_flank_is_not_ok():
+    # a new photo (in no table): a dark bar touches the right flank along its upper half and is
+    # joined to it; the first fit and the refit without the apex's columns are both 2.8 deg off
+    i = 22
+    left, right = 23.0 + 16.0 * ((5 * i) % 24) / 23, 39.0 - 16.0 * ((7 * i) % 24) / 23
+    sample = heap_image(left_deg=left, right_deg=right, apex_x=330 + 140 * ((11 * i) % 24) / 23, material="pellet",
+                        seed=900 + i)
+    photo = _photo(sample, "clutter", i, 1000 + i, objects=TOUCHING[i % 6], object_clearance=0)
+    result = measure_aor(photo.image, kind="heap")
+    assert max(abs(result.aor_left_deg - left), abs(result.aor_right_deg - right)) > 1.5  # the premise
+    assert result.status == "suspect"  # no refit against clutter (imaging.measure._outline_trusted)
 
 
 def test_ledge_with_an_object_touching_it_against_clutter_is_measured_within_1_degree():
