@@ -73,6 +73,14 @@ FLAT_CORE_DEPTH_PX = 6
 BAND_DEPTH_PX = 7
 #: Farthest (px) a band pixel looks for the material and background colours it is compared with.
 PALETTE_REACH_PX = 10
+#: The bed's colours are those of the core eroded by this (px) and of the floor rows ...
+PALETTE_CORE_DEPTH_PX = 20
+#: ... quantised to this many levels per channel (bins seen at least :data:`PALETTE_MIN_COUNT` times);
+PALETTE_LEVELS = 32
+PALETTE_MIN_COUNT = 3
+#: a pixel of the mask farther than this (RGB in [0, 1]) from every colour of the bed is no
+#: part of it (a shape's corner or a bar left in the core) and is cut.
+MAX_FOREIGN_DISTANCE = 0.15
 #: Radius (px) of the final opening: hairlines of a shape's edge left on the outline come off.
 FINAL_OPENING_PX = 2
 #: Largest share of the background away from the core textured at the fine scale for a
@@ -306,6 +314,34 @@ def nearest_colour_distance(colours, rows, cols, reference, *, reach=PALETTE_REA
     return best
 
 
+def foreign_colour_distance(colours, bed):
+    """Distance (RGB in [0, 1]) of every pixel's colour to the nearest colour seen in ``bed``.
+
+    The colours of ``bed`` are quantised to :data:`PALETTE_LEVELS` levels per channel; the bins
+    seen at least :data:`PALETTE_MIN_COUNT` times are the bed's palette, and each pixel gets the
+    Euclidean distance of its bin to the nearest palette bin (in level units / levels).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from imaging.clutter import foreign_colour_distance
+    >>> img = np.zeros((10, 10, 3), np.float32); img[:5] = 0.9; img[5:, :5] = 0.2; img[5:, 5:] = (0.8, 0.2, 0.1)
+    >>> bed = np.zeros((10, 10), bool); bed[:5] = True; bed[5:, :5] = True
+    >>> d = foreign_colour_distance(img, bed)
+    >>> float(d[0, 0]), float(d[7, 2]), bool(d[7, 7] > 0.5)
+    (0.0, 0.0, True)
+    """
+    levels = PALETTE_LEVELS
+    q = np.clip((np.asarray(colours, np.float32) * levels).astype(np.int32), 0, levels - 1)
+    index = (q[..., 0] * levels + q[..., 1]) * levels + q[..., 2]
+    counts = np.bincount(index[np.asarray(bed, bool)], minlength=levels ** 3).reshape(levels, levels, levels)
+    seen = counts >= PALETTE_MIN_COUNT
+    if not seen.any():
+        return np.zeros(index.shape, np.float32)
+    distance = ndimage.distance_transform_edt(~seen).astype(np.float32) / levels
+    return distance.ravel()[index]
+
+
 def material_in_clutter(image, *, core=None):
     """Material mask of a photo against a cluttered background, without plate or screen.
 
@@ -346,6 +382,9 @@ def material_in_clutter(image, *, core=None):
     to_background = nearest_colour_distance(colours, rows, cols, reference_background)
     material = inner.copy()
     material[rows, cols] = to_material <= to_background
+    bed = cv2.erode(core.astype(np.uint8), _disc(PALETTE_CORE_DEPTH_PX)) > 0
+    bed[-seed_rows:] = True
+    material &= foreign_colour_distance(colours, bed) <= MAX_FOREIGN_DISTANCE
     material = _floor_connected(material, seed_rows)
     material = cv2.morphologyEx(material.astype(np.uint8), cv2.MORPH_OPEN, _disc(FINAL_OPENING_PX)) > 0
     log.debug("clutter: core %.3f of the ROI, flat background %.3f, band %d px, material %.3f",

@@ -65,17 +65,33 @@ def test_heap_against_clutter_is_measured_within_1_5_degrees():
     assert abs(result.aor_right_deg - right) < 1.5
 
 
-def test_heap_against_clutter_with_a_bar_along_its_flank_is_not_ok():
-    # a new photo (in no table): a dark bar touches the right flank along its upper half and is
-    # joined to it; the first fit and the refit without the apex's columns are both 2.8 deg off
-    i = 22
+def _new_heap(i, bed_seed, photo_seed):
+    """A heap of the new photos against clutter of docs/imaging.md (in no table)."""
     left, right = 23.0 + 16.0 * ((5 * i) % 24) / 23, 39.0 - 16.0 * ((7 * i) % 24) / 23
-    sample = heap_image(left_deg=left, right_deg=right, apex_x=330 + 140 * ((11 * i) % 24) / 23, material="pellet",
-                        seed=900 + i)
-    photo = _photo(sample, "clutter", i, 1000 + i, objects=TOUCHING[i % 6], object_clearance=0)
+    sample = heap_image(left_deg=left, right_deg=right, apex_x=330 + 140 * ((11 * i) % 24) / 23,
+                        material=("pellet", "mixture")[i % 2], seed=bed_seed + i)
+    photo = _photo(sample, "clutter", i, photo_seed + i, objects=TOUCHING[i % 6], object_clearance=(10, 0, -15)[i % 3])
+    return (left, right), photo
+
+
+def test_a_dark_bar_along_a_heaps_flank_is_cut_as_a_colour_foreign_to_the_bed():
+    # a dark blue bar touches the right flank along its upper half; the bed's dark gaps made it
+    # nearer to the material's colours than to the wall's, and it was joined (2.8 deg off)
+    (left, right), photo = _new_heap(22, 900, 1000)
     result = measure_aor(photo.image, kind="heap")
-    assert max(abs(result.aor_left_deg - left), abs(result.aor_right_deg - right)) > 1.5  # the premise
-    assert result.status == "suspect"  # no refit against clutter (imaging.measure._outline_trusted)
+    assert abs(result.aor_left_deg - left) < 1.5
+    assert abs(result.aor_right_deg - right) < 1.5
+
+
+def test_a_heap_against_clutter_is_not_refitted_without_the_columns_above_its_flanks():
+    # with the roof refit this heap came back ok 2.7 deg off: the object on the apex was left out,
+    # but the flanks were bent as well
+    (left, right), photo = _new_heap(9, 2900, 3000)
+    result = measure_aor(photo.image, kind="heap")
+    error = max(abs(result.aor_left_deg - left), abs(result.aor_right_deg - right))
+    assert error > 1.5  # the premise: the left flank is bent by the object on the apex
+    assert result.status == "suspect"
+    assert result.dropped_columns == 0
 
 
 def test_ledge_with_an_object_touching_it_against_clutter_is_measured_within_1_degree():
