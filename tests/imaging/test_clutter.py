@@ -138,3 +138,13 @@ def test_mixture_rsd_against_clutter_stays_suspect():
     result = measure_rsd(photo.image, mm_per_px=1.0)
     assert result.background_method == CLUTTER_ROUTE
     assert result.status == "suspect"
+
+
+def test_where_the_clutter_routes_angle_is_suspect_the_texture_routes_is_measured_on_its_own_gates():
+    # the table's ledge, mixture, clutter, case 1: the clutter route's outline is 2 deg off and suspect;
+    # the texture route's passes its gates and is within 1 deg, as before the clutter route
+    angle, _, photo = _ledge(1, material="mixture")
+    result = measure_aor(photo.image)
+    assert result.background_method == "texture"
+    assert result.status == "ok", result.reasons
+    assert abs(result.aor_deg - angle) < 1.0
