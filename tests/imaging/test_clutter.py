@@ -10,17 +10,8 @@ from imaging import measure_aor, measure_rsd
 from imaging.clutter import CLUTTER_ROUTE, busy_share, isotropic_core, material_in_clutter, MAX_QUIET_SHARE
 from imaging.errors import ImagingError
 from imaging.synthetic import heap_image, mixture_image, photo_like, slope_image
-
-OBJECTS = [("crest",), ("beside",), ("toe",), ("crest", "toe"), ("beside", "toe"), ("crest", "beside", "toe")]
-TOUCHING = [("crest",), ("crest", "beside"), ("beside", "crest"), ("toe", "beside", "crest"), ("beside",),
-            ("crest", "toe")]
-
-
-def _photo(sample, scene, i, seed, **extra):
-    """The table's photo settings for case ``i`` (tests/imaging/photo_accuracy.py, ``_photo``)."""
-    return photo_like(sample, background=scene, objects=extra.pop("objects", OBJECTS[i % len(OBJECTS)]),
-                      vignette=0.3 * (i % 2), side_light=0.3 if i % 4 in (2, 3) else 0.0,
-                      jpeg_quality=(60, 75, 90)[i % 3], gaps=True, blur=1.0, noise=0.02, seed=seed, **extra)
+# the accuracy table's photo settings for case i
+from tests.imaging.photo_accuracy import OBJECTS, TOUCHING, _photo
 
 
 def _ledge(i, material="pellet", scene="clutter", touching=False):
