@@ -27,6 +27,7 @@ from calibrate.rigs import get_rig
 from calibrate.rigs.batch import base_config, build_batch, drive
 from dem.devices import init_warp
 from dem.launch import StepPolicy, registers_tag
+from dem.precision import PRECISION
 from stage_timer import StageTimer  # bench/stage_timer.py, beside this script
 
 RIGS = ("bulk_density", "ledge", "bin", "bin_mixture")
@@ -183,7 +184,8 @@ def main():
             print(f"BENCH case=rig-{name}{mat} device={a.device} coarse={a.coarse:g} worlds={k} "
                   f"bodies={batch.sim.model.n_bodies} dt={batch.sim.dt:.3g} sim_s={sim_s:.3f} wall_s={wall:.1f} "
                   f"wall_per_sim_s={wall / sim_s:.3g} wall_per_sim_s_per_world={wall / sim_s / k:.3g} "
-                  f"build_s={batch.build_s:.1f} total_s={total:.1f} max_registers={registers_tag()} rebuilds={batch.sim.solver.pairs.builds} "
+                  f"build_s={batch.build_s:.1f} total_s={total:.1f} precision={PRECISION} pair_threads={batch.sim.solver.pair_threads} "
+                  f"max_registers={registers_tag()} rebuilds={batch.sim.solver.pairs.builds} "
                   f"status={status} stages={st} {kpi}", flush=True)
 
 
