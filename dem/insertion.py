@@ -22,6 +22,7 @@ def _activate(ids: wp.array(dtype=wp.int32), x: wp.array(dtype=vec3), q: wp.arra
     kin.body_x[b] = x[k]
     kin.body_x_carry[b] = vec3(real(0.0), real(0.0), real(0.0))  # placed exactly: nothing owed
     kin.body_q[b] = q[k]
+    kin.body_q_carry[b] = quat(real(0.0), real(0.0), real(0.0), real(0.0))
     kin.body_v[b] = v[k]
     zero = vec3(real(0.0), real(0.0), real(0.0))
     kin.body_w[b] = zero

@@ -84,6 +84,67 @@ def advance_orientation(q: quat, L: vec3, inv_i: vec3, dt: real):
 
 
 @wp.func
+def _turn_less_one(axis: int, angle: real):
+    """The rotation by ``angle`` about principal axis ``axis`` less the identity, (e sin(a/2),
+    cos(a/2) - 1), its scalar part from the half angle's series (no 1 - 1 cancellation)."""
+    h = real(0.5) * angle
+    h2 = h * h
+    v = vec3(real(0.0), real(0.0), real(0.0))
+    v[axis] = wp.sin(h)
+    m = -h2 * (real(0.5) - h2 * real(0.041666666666666664))
+    if h2 > real(1e-4):
+        s = wp.sin(real(0.5) * h)
+        m = real(-2.0) * s * s
+    return v, m
+
+
+@wp.func
+def _compose_less_one(v1: vec3, m1: real, v2: vec3, m2: real):
+    """(r1 r2) - 1 from r1 - 1 = (v1, m1) and r2 - 1 = (v2, m2), in small terms only."""
+    v = v1 + v2 + v1 * m2 + v2 * m1 + wp.cross(v1, v2)
+    m = m1 + m2 + m1 * m2 - wp.dot(v1, v2)
+    return v, m
+
+
+@wp.func
+def orientation_increment(q: quat, L: vec3, inv_i: vec3, dt: real):
+    """:func:`advance_orientation` as an increment: (dq, omega_new) with q_new = q + dq to
+    first order in the round-off, dq formed from the step's small rotation alone (its
+    rotation less the identity, never a difference of two unit quaternions), so that a sum
+    that carries its rounding error (:func:`compensated_add`) follows a slow turn in float32.
+    A unit-length correction q (1 - |q|^2) / 2 is part of dq (no normalisation of its own)."""
+    r_v = vec3(real(0.0), real(0.0), real(0.0))
+    r_m = real(0.0)
+    w = L * inv_i[0]
+    if inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]:
+        # the exact rotation by w dt on the left: (spin - 1) q
+        a = wp.length(w) * dt
+        if a > real(0.0):
+            r_v, r_m = _turn_less_one(0, a)
+            r_v = w * (r_v[0] / wp.length(w))
+        dq = quat(r_v[0], r_v[1], r_v[2], r_m) * q
+    else:
+        # the splitting of advance_orientation, its five turns composed as one: q r1 r2 r3 r4 r5
+        L_b = wp.quat_rotate_inv(q, L)
+        h = real(0.5) * dt
+        for k in range(5):
+            axis = 0
+            f = h
+            if k == 1 or k == 3:
+                axis = 1
+            if k == 2:
+                axis = 2
+                f = dt
+            v_k, m_k = _turn_less_one(axis, L_b[axis] * inv_i[axis] * f)
+            r_v, r_m = _compose_less_one(r_v, r_m, v_k, m_k)
+            L_b = wp.quat_rotate_inv(quat(v_k[0], v_k[1], v_k[2], real(1.0) + m_k), L_b)
+        dq = q * quat(r_v[0], r_v[1], r_v[2], r_m)
+        w_b = vec3(L_b[0] * inv_i[0], L_b[1] * inv_i[1], L_b[2] * inv_i[2])
+        w = wp.quat_rotate(q + dq, w_b)
+    return dq + q * (real(0.5) * (real(1.0) - wp.dot(q, q))), w
+
+
+@wp.func
 def _outside(x: vec3, lo: vec3, hi: vec3):
     return x[0] < lo[0] or x[1] < lo[1] or x[2] < lo[2] or x[0] > hi[0] or x[1] > hi[1] or x[2] > hi[2]
 
@@ -137,6 +198,7 @@ def advance_bodies(
                 continue  # both buffers hold it already (a removal reaches the other buffer the step after)
             out.body_x[b] = kin.body_x[b]
             out.body_x_carry[b] = kin.body_x_carry[b]
+            out.body_q_carry[b] = kin.body_q_carry[b]
             out.body_q[b] = kin.body_q[b]
             out.body_v[b] = kin.body_v[b]
             out.body_L[b] = kin.body_L[b]
@@ -169,7 +231,16 @@ def advance_bodies(
             if moved_beyond(x, x_ref[s0], half_skin):
                 flags[FLAG_REBUILD] = 1
         else:
-            q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
+            q = kin.body_q[b]
+            w_c = w
+            if wp.static(COMPENSATED_DRIFT):
+                # the turn as an increment, summed with its rounding error carried (as the drift)
+                dq, w_c = orientation_increment(kin.body_q[b], L, inv_i, dt)
+                y = dq - kin.body_q_carry[b]
+                q = kin.body_q[b] + y
+                out.body_q_carry[b] = (q - kin.body_q[b]) - y
+            else:
+                q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
             w = w_c
             out.body_q[b] = q
             for s in range(s0, s0 + n_s):

@@ -62,6 +62,9 @@ class Kinematics:
     # what the rounding of the last drift took from body_x, given back in the next one
     # (compensated summation; float32 only, dem.precision.COMPENSATED_DRIFT: zeros in float64)
     body_x_carry: wp.array(dtype=vec3)
+    # the same for a clump's orientation (dem.integrate.orientation_increment; a single sphere's
+    # orientation enters no force and carries none)
+    body_q_carry: wp.array(dtype=quat)
 
 
 @wp.struct

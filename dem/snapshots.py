@@ -17,8 +17,9 @@ into the world)::
         body_x (B,3)  body_q (B,4)  body_v (B,3)  body_omega (B,3)  body_L (B,3)  body_active (B,)
         sphere_x (S,3)  removed (W,)
         restart/            everything else a restart needs to continue the same trajectory:
-            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr  body_x_carry (B,3)
-            (what the rounding of the last drift owes each body's position: float32; version 3 on)
+            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr  body_x_carry (B,3)  body_q_carry (B,4)
+            (what the rounding of the last drift and turn owes each body's position and orientation:
+            float32; version 3 on)
             pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
             wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
             (pair_nbr, pair_xi, pair_mr: the n_pairs listed pairs, not the list's spare capacity)
@@ -124,6 +125,7 @@ class SnapshotWriter:
         data = {
             "loads_f": st.loads.f, "loads_t": st.loads.t,
             "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref, "body_x_carry": st.kin.body_x_carry,
+            "body_q_carry": st.kin.body_q_carry,
             "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
         }
         data = {key: arr.numpy() for key, arr in data.items()}
@@ -271,10 +273,11 @@ def restore(sim, path, step: int | None = None):
         put(p.offsets, r["pair_offsets"])
         put(p.counts, r["pair_counts"])
         put(p.x_ref, r["pair_x_ref"])
-        if "body_x_carry" in r:  # files before format version 3: no drift carried (float64 keeps none)
-            put(k.body_x_carry, r["body_x_carry"])
-        else:
-            k.body_x_carry.zero_()
+        for key, arr in (("body_x_carry", k.body_x_carry), ("body_q_carry", k.body_q_carry)):
+            if key in r:  # files before format version 3: nothing carried (float64 keeps none)
+                put(arr, r[key])
+            else:
+                arr.zero_()
         # into the list's fixed-capacity arrays (grown first if the file's list is longer)
         n_pairs = int(r.attrs["n_pairs"])
         p.reserve(n_pairs)

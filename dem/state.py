@@ -38,6 +38,7 @@ class State:
         # body (it stores x to both names, the same address) and the contact kernels read once
         k.sphere_x = k.body_x if model.spheres_are_bodies else wp.zeros(ns, dtype=vec3, device=dev)
         k.body_x_carry = wp.zeros(nb, dtype=vec3, device=dev)
+        k.body_q_carry = wp.zeros(nb, dtype=quat, device=dev)
         self.kin = k
         ld = Loads()
         ld.f = wp.zeros(nb, dtype=vec3, device=dev)
@@ -151,7 +152,8 @@ class State:
 
     def copy_from(self, other: "State"):
         """Make this state an exact copy of ``other`` (same model)."""
-        for name in ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active", "sphere_x", "body_x_carry"):
+        for name in ("body_x", "body_q", "body_v", "body_w", "body_L", "body_active", "sphere_x", "body_x_carry",
+                     "body_q_carry"):
             getattr(self.kin, name).assign(getattr(other.kin, name))
         for name in ("f", "t"):
             getattr(self.loads, name).assign(getattr(other.loads, name))

@@ -168,7 +168,7 @@ def test_hdf5_layout_is_as_documented(device, tmp_path):
         r = g["restart"]
         assert set(r.keys()) == {"loads_f", "loads_t", "wall_count", "wall_id", "wall_sub", "wall_xi", "wall_mr",
                                  "pair_offsets", "pair_counts", "pair_nbr", "pair_xi", "pair_mr", "pair_x_ref",
-                                 "wall_cand", "wall_ncand", "near", "control", "body_x_carry"}
+                                 "wall_cand", "wall_ncand", "near", "control", "body_x_carry", "body_q_carry"}
         assert r["body_x_carry"].shape == (B, 3)
         assert set(r["control"].keys()) == {"wall_start", "wall_held", "world_frozen", "wall_enabled"}
         assert r["control/world_frozen"].shape == (W,)
