@@ -29,8 +29,9 @@ else:
     np_real = np.float32
 
 vec3 = wp.types.vector(length=3, dtype=real)
-#: Whether the drift x += v dt carries its rounding error into the next step
-#: (:func:`dem.integrate.advance_bodies`, ``Kinematics.body_x_carry``): in float32 a slow
+#: Whether the drift x += v dt (and a clump's turn, :func:`dem.integrate.orientation_increment`)
+#: carries its rounding error into the next step (:func:`dem.integrate.advance_bodies`,
+#: ``Kinematics.body_x_carry`` and ``body_q_carry``): in float32 a slow
 #: motion's step is a few units in the last place of a position (1e-3 m/s over a 3e-5 s step at
 #: 0.2 m: 2.3 ulp), and rounding each step's sum alone loses a fixed share of it, step after
 #: step (a creeping bed moves 10 % slower, a resting one cannot move at all); float64 needs none.
