@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run on the GPU machine (see ../shared/gpu/README.md) with warp installed in /tmp/site:
-#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|pt|times|f32|prec|all
+#   bash bench/gpu_run.sh smoke|bench|rigs|tests|late|env|profile|ab|regs|pt|times|prec|all
 # smoke: small cases, captured and eager; bench: settle-box N=1e6 (float64, float32, 128-thread blocks), 8e6 and batched worlds; rigs: bench/rigs.py at paper scale;
 # tests: the whole suite, the cuda-parametrised tests and the rest in two parallel processes.
 # Logs go to $OUT (or /tmp/out): gpu_card.txt, gpu_bench.log, gpu_rigs.log, gpu_tests_*.log.
@@ -113,7 +113,7 @@ if [ "$what" = pt ]; then
       timeout ${T1:-60} python3 bench/settle_box.py --device cuda:0 --n 1000000 --steps ${STEPS:-3000}
       timeout ${TW:-60} python3 bench/settle_box.py --device cuda:0 --n 8000 --worlds 512 --steps ${STEPSW:-2000} --vary-friction
       for k in ${RIG_BATCH:-64 1}; do
-        timeout ${TR:-130} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch $k | sed "s/^BENCH /BENCH pair_threads=$t /"
+        timeout ${TR:-130} python3 bench/rigs.py --device cuda:0 --rigs ledge --batch $k
       done
     done
     unset SEGCAL_DEM_PAIR_THREADS
@@ -133,21 +133,9 @@ if [ "$what" = times ]; then
     done
   } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_times.log"
 fi
-# f32: the paper-scale ledge in both precisions, 64 worlds and one world, each to its end, then the
-# cuda-parametrised tests; prec: bench/precision.py at paper scale (PREC_WORLDS worlds of RIGS, default
-# ledge,bin: the KPIs of float32 against float64's replicate spread, and each batch's wall time)
-if [ "$what" = f32 ]; then
-  {
-    for p in float64 float32; do
-      for k in ${RIG_BATCH:-64 1}; do
-        SEGCAL_DEM_PRECISION=$p timeout ${TR:-150} python3 bench/rigs.py -v --device cuda:0 --rigs ledge --batch $k \
-          | sed "s/^BENCH /BENCH precision=$p /"
-      done
-    done
-  } 2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_f32.log"
-  timeout ${TT:-200} python3 -m pytest -q -p no:cacheprovider tests -k cuda ${PYTEST_ARGS:-} > "$OUT/gpu_tests_cuda.log" 2>&1
-  tail -n 12 "$OUT/gpu_tests_cuda.log"
-fi
+# prec: bench/precision.py at paper scale (PREC_WORLDS worlds of RIGS, default ledge,bin: the KPIs of
+# float32 against float64's replicate spread, and each batch's wall time); float32's speed: the pt mode
+# with SEGCAL_DEM_PRECISION=float32
 if [ "$what" = prec ]; then
   timeout ${TR:-500} python3 bench/precision.py --device cuda:0 --coarse 1 --worlds ${PREC_WORLDS:-16} --rigs ${RIGS:-ledge,bin} \
     2>&1 | grep --line-buffered -v "Warp CUDA warning" | tee -a "$OUT/gpu_prec.log"

@@ -434,7 +434,6 @@ class PairList:
         self.status = wp.zeros(2, dtype=wp.int32, device=dev)
         self._cursor = wp.zeros(1, dtype=wp.int32, device=dev)
         self._builds = wp.zeros(1, dtype=wp.int32, device=dev)
-        self.by_partner_lists = bool(by_partner)
         self.partner_start = wp.zeros(ns + 1, dtype=wp.int32, device=dev) if by_partner else None
         self.by_partner = self._partner_sort_keys = self.slot_loads = None
         self.capacity = 0
@@ -462,7 +461,7 @@ class PairList:
         self._old_nbr = grown(self._old_nbr, wp.int32)
         self._old_xi = grown(self._old_xi, vec3)
         self._old_mr = grown(self._old_mr, vec3)
-        if self.by_partner_lists:  # the radix sort takes arrays of twice the length it sorts
+        if self.partner_start is not None:  # the radix sort takes arrays of twice the length it sorts
             self.by_partner = wp.zeros(2 * capacity, dtype=wp.int32, device=dev)
             self._partner_sort_keys = wp.zeros(2 * capacity, dtype=wp.int32, device=dev)
             sl = SlotLoads()
@@ -537,7 +536,7 @@ class PairList:
         L = self.launcher
         L.chunked(_pair_constants, self.capacity, [m.spheres, m.bodies, self.owner, self.nbr, self.status,
                                                    self.r_star, self.m_star, self.i_star])
-        if self.by_partner_lists:
+        if self.partner_start is not None:
             ns, cap = m.n_spheres, self.capacity
             L.launch(_partner_keys, cap, [self.nbr, self.status, ns, self._partner_sort_keys, self.by_partner])
             wp.utils.radix_sort_pairs(self._partner_sort_keys, self.by_partner, cap)

@@ -84,6 +84,24 @@ def advance_orientation(q: quat, L: vec3, inv_i: vec3, dt: real):
 
 
 @wp.func
+def compensated_add(a: vec3, d: vec3, carry: vec3):
+    """a + d by Kahan's summation: d less ``carry`` (what the last rounding took) added to a;
+    returns the sum and what this rounding took from it, the next step's carry (exact in the
+    engine's arithmetic)."""
+    y = d - carry
+    s = a + y
+    return s, (s - a) - y
+
+
+@wp.func
+def compensated_add(a: quat, d: quat, carry: quat):
+    """:func:`compensated_add` of orientations (a clump's turn, :func:`orientation_increment`)."""
+    y = d - carry
+    s = a + y
+    return s, (s - a) - y
+
+
+@wp.func
 def _turn_less_one(axis: int, angle: real):
     """The rotation by ``angle`` about principal axis ``axis`` less the identity, (e sin(a/2),
     cos(a/2) - 1), its scalar part from the half angle's series (no 1 - 1 cancellation)."""
@@ -118,10 +136,10 @@ def orientation_increment(q: quat, L: vec3, inv_i: vec3, dt: real):
     w = L * inv_i[0]
     if inv_i[0] == inv_i[1] and inv_i[1] == inv_i[2]:
         # the exact rotation by w dt on the left: (spin - 1) q
-        a = wp.length(w) * dt
-        if a > real(0.0):
-            r_v, r_m = _turn_less_one(0, a)
-            r_v = w * (r_v[0] / wp.length(w))
+        w_len = wp.length(w)
+        if w_len > real(0.0):
+            r_v, r_m = _turn_less_one(0, w_len * dt)
+            r_v = w * (r_v[0] / w_len)
         dq = quat(r_v[0], r_v[1], r_v[2], r_m) * q
     else:
         # the splitting of advance_orientation, its five turns composed as one: q r1 r2 r3 r4 r5
@@ -211,13 +229,11 @@ def advance_bodies(
                     flags[FLAG_REBUILD] = 1
             continue
         v = kin.body_v[b] + (loads.f[b] * bo.inv_mass[b] + gravity) * kick
-        x = kin.body_x[b] + v * dt
-        if wp.static(COMPENSATED_DRIFT):
-            # Kahan's summation: the step less what the last rounding took, and what this
-            # rounding takes from it kept for the next (exact in float32 arithmetic)
-            step = v * dt - kin.body_x_carry[b]
-            x = kin.body_x[b] + step
-            out.body_x_carry[b] = (x - kin.body_x[b]) - step
+        if wp.static(COMPENSATED_DRIFT):  # the drift with its rounding error carried (float32)
+            x, x_carry = compensated_add(kin.body_x[b], v * dt, kin.body_x_carry[b])
+            out.body_x_carry[b] = x_carry
+        else:
+            x = kin.body_x[b] + v * dt
         L = kin.body_L[b] + loads.t[b] * kick
         inv_i = bo.inv_inertia[b]
         w = L
@@ -231,14 +247,10 @@ def advance_bodies(
             if moved_beyond(x, x_ref[s0], half_skin):
                 flags[FLAG_REBUILD] = 1
         else:
-            q = kin.body_q[b]
-            w_c = w
-            if wp.static(COMPENSATED_DRIFT):
-                # the turn as an increment, summed with its rounding error carried (as the drift)
+            if wp.static(COMPENSATED_DRIFT):  # the turn as an increment, its rounding carried as the drift's
                 dq, w_c = orientation_increment(kin.body_q[b], L, inv_i, dt)
-                y = dq - kin.body_q_carry[b]
-                q = kin.body_q[b] + y
-                out.body_q_carry[b] = (q - kin.body_q[b]) - y
+                q, q_carry = compensated_add(kin.body_q[b], dq, kin.body_q_carry[b])
+                out.body_q_carry[b] = q_carry
             else:
                 q, w_c = advance_orientation(kin.body_q[b], L, inv_i, dt)
             w = w_c

@@ -17,9 +17,9 @@ into the world)::
         body_x (B,3)  body_q (B,4)  body_v (B,3)  body_omega (B,3)  body_L (B,3)  body_active (B,)
         sphere_x (S,3)  removed (W,)
         restart/            everything else a restart needs to continue the same trajectory:
-            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr  body_x_carry (B,3)  body_q_carry (B,4)
-            (what the rounding of the last drift and turn owes each body's position and orientation:
-            float32; version 3 on)
+            loads_f  loads_t  wall_count  wall_id  wall_sub  wall_xi  wall_mr
+            body_x_carry (B,3)  body_q_carry (B,4)  (what the rounding of the last drift and turn
+            owes each body's position and orientation: float32; version 3 on)
             pair_offsets  pair_counts  pair_nbr  pair_xi  pair_mr  pair_x_ref
             wall_cand  wall_ncand  near  (attrs: pairs_valid, rebuild_pending, forces_valid, n_pairs, n_near)
             (pair_nbr, pair_xi, pair_mr: the n_pairs listed pairs, not the list's spare capacity)
@@ -58,7 +58,7 @@ from .precision import PRECISION
 log = logging.getLogger(__name__)
 
 FORMAT = "segcal-dem"
-VERSION = 3  # 2: restart/control; 3: restart/body_x_carry
+VERSION = 3  # 2: restart/control; 3: restart/body_x_carry, body_q_carry
 _STATIC = ("body_mass", "body_inertia", "body_world", "body_template", "body_sphere_start", "body_sphere_count",
            "sphere_radius", "sphere_material", "sphere_body", "sphere_world", "sphere_offset")
 
@@ -124,8 +124,8 @@ class SnapshotWriter:
         n_pairs = p.total
         data = {
             "loads_f": st.loads.f, "loads_t": st.loads.t,
-            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref, "body_x_carry": st.kin.body_x_carry,
-            "body_q_carry": st.kin.body_q_carry,
+            "pair_offsets": p.offsets, "pair_counts": p.counts, "pair_x_ref": p.x_ref,
+            "body_x_carry": st.kin.body_x_carry, "body_q_carry": st.kin.body_q_carry,
             "wall_cand": sv.wall_cand, "wall_ncand": sv.wall_ncand, "near": sv.near,
         }
         data = {key: arr.numpy() for key, arr in data.items()}

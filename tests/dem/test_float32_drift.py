@@ -45,9 +45,10 @@ print(json.dumps(dict(precision=PRECISION, x=float(sim.state.positions()[0, 0]),
 """
 
 
-def _drift(precision: str) -> dict:
+def _run(code: str, precision: str) -> dict:
+    """Run ``code`` in a fresh process with the engine in ``precision``; its last line's JSON."""
     env = dict(os.environ, SEGCAL_DEM_PRECISION=precision)
-    r = subprocess.run([sys.executable, "-c", _RUN], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
+    r = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-3000:]
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert out["precision"] == precision
@@ -58,7 +59,7 @@ def test_a_creeping_body_travels_v_t_in_float32():
     """In float32 the body ends within 2 ulp of X0 + STEPS fl(v dt) (each step's own
     increment rounded once, as the engine computes it); without the carry it is 5600 ulp
     (8e-5 m, 12 % of the travel) short."""
-    out = _drift("float32")
+    out = _run(_RUN, "float32")
     inc = np.float32(np.float32(out["v"]) * np.float32(out["dt"]))
     exact = float(np.float32(X0)) + STEPS * float(inc)
     ulp = float(np.spacing(np.float32(exact)))
@@ -68,7 +69,7 @@ def test_a_creeping_body_travels_v_t_in_float32():
 
 def test_a_creeping_body_travels_v_t_in_float64():
     """float64 needs no carry: the same drift ends within 1e-9 of its travel (2.9e-10 measured)."""
-    out = _drift("float64")
+    out = _run(_RUN, "float64")
     travel = STEPS * V * out["dt"]
     assert abs(out["x"] - (X0 + travel)) <= 1e-9 * travel
 
@@ -113,19 +114,10 @@ print(json.dumps(dict(precision=PRECISION, angles=out, dt=float(np_real(sim.dt))
 """
 
 
-def _turn(precision: str) -> dict:
-    env = dict(os.environ, SEGCAL_DEM_PRECISION=precision)
-    r = subprocess.run([sys.executable, "-c", _TURN], cwd=ROOT, env=env, capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr[-3000:]
-    out = json.loads(r.stdout.strip().splitlines()[-1])
-    assert out["precision"] == precision
-    return out
-
-
 def test_a_slowly_turning_clump_turns_w_t_in_float32():
     """About each principal axis the clump turns W t to within 1e-5 (2.5e-6 measured; without
     the carried turn 0.9 to 3.0 % short)."""
-    out = _turn("float32")
+    out = _run(_TURN, "float32")
     exact = W * TURN_STEPS * out["dt"]
     for angle in out["angles"]:
         assert abs(angle / exact - 1.0) < 1e-5, (angle, exact)
@@ -133,7 +125,7 @@ def test_a_slowly_turning_clump_turns_w_t_in_float32():
 
 def test_a_slowly_turning_clump_turns_w_t_in_float64():
     """float64 needs no carry: within 1e-8 of W t (4e-10 measured)."""
-    out = _turn("float64")
+    out = _run(_TURN, "float64")
     exact = W * TURN_STEPS * out["dt"]
     for angle in out["angles"]:
         assert abs(angle / exact - 1.0) < 1e-8, (angle, exact)
